@@ -1,1 +1,112 @@
+//! Test harness: starts the real `viswarp-server` binary on an ephemeral loopback port
+//! and hands out connected [`viswarp_client::Client`]s. The process is killed on drop.
+//!
+//! The binary is `$VISWARP_SERVER_BIN` if set, else `viswarp-server` in the same
+//! target directory as the running test, which the harness brings up to date with
+//! `cargo build -p viswarp-server` first (a no-op when `cargo test --workspace` built it).
+use anyhow::{bail, Context};
+use std::io::{BufRead, BufReader};
+use std::path::PathBuf;
+use std::process::{Child, Command, Stdio};
+use std::sync::{mpsc, OnceLock};
+use std::time::Duration;
+use viswarp_client::Client;
 
+/// How long the server may take to load its built-in scenes and bind.
+const START_TIMEOUT: Duration = Duration::from_secs(60);
+
+pub struct ServerProcess {
+    child: Child,
+    /// `127.0.0.1:PORT`.
+    pub addr: String,
+}
+
+/// The server binary, built (or found up to date) once per test process so a test
+/// never runs a stale server.
+fn server_binary() -> anyhow::Result<PathBuf> {
+    static BIN: OnceLock<Result<PathBuf, String>> = OnceLock::new();
+    BIN.get_or_init(|| locate_or_build().map_err(|e| format!("{e:#}")))
+        .clone()
+        .map_err(|e| anyhow::anyhow!(e))
+}
+
+fn locate_or_build() -> anyhow::Result<PathBuf> {
+    if let Some(p) = std::env::var_os("VISWARP_SERVER_BIN") {
+        return Ok(PathBuf::from(p));
+    }
+    // target/<profile>/deps/<test-exe> → target/<profile>/viswarp-server
+    let exe = std::env::current_exe()?;
+    let profile_dir = exe
+        .parent()
+        .and_then(|d| d.parent())
+        .context("test executable has no target dir")?;
+    let bin = profile_dir.join(format!("viswarp-server{}", std::env::consts::EXE_SUFFIX));
+    let mut cmd = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
+    cmd.args([
+        "build",
+        "--quiet",
+        "-p",
+        "viswarp-server",
+        "--bin",
+        "viswarp-server",
+    ]);
+    if profile_dir.file_name().is_some_and(|n| n == "release") {
+        cmd.arg("--release");
+    }
+    let status = cmd
+        .status()
+        .context("running cargo build for viswarp-server")?;
+    if !status.success() || !bin.exists() {
+        bail!("could not build {}", bin.display());
+    }
+    Ok(bin)
+}
+
+impl ServerProcess {
+    /// Starts the server on `127.0.0.1:0` and waits for its `listening on ADDR` line.
+    pub fn start() -> anyhow::Result<ServerProcess> {
+        let bin = server_binary()?;
+        let mut child = Command::new(&bin)
+            .args(["--listen", "127.0.0.1:0", "--log", "warn"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .with_context(|| format!("spawning {}", bin.display()))?;
+        let stdout = child.stdout.take().context("server stdout")?;
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if let Some(addr) = line.strip_prefix("listening on ") {
+                    let _ = tx.send(addr.trim().to_owned());
+                }
+            }
+        });
+        match rx.recv_timeout(START_TIMEOUT) {
+            Ok(addr) => Ok(ServerProcess { child, addr }),
+            Err(_) => {
+                let _ = child.kill();
+                let status = child.wait().ok();
+                bail!(
+                    "server did not report its address within {START_TIMEOUT:?} (exit: {status:?})"
+                )
+            }
+        }
+    }
+
+    pub async fn client(&self) -> anyhow::Result<Client> {
+        Ok(Client::connect(&self.addr).await?)
+    }
+
+    /// Whether the process is still running (it must survive bad input).
+    pub fn is_running(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+}
+
+impl Drop for ServerProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}

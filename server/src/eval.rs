@@ -1,0 +1,101 @@
+//! One evaluation: pose → forward kinematics → skinning → character BVH → trace →
+//! features.
+//!
+//! Enters: a [`Scene`], local joint transforms, a [`Camera`] and feature queries.
+//! Leaves: an [`Evaluation`] with one [`FeatureOutput`] per query, the sample buffer,
+//! ray counts and per-stage timings.
+use crate::features::{feature_for, FeatureInput, FeatureKind, FeatureOutput};
+use crate::rig::Transform;
+use crate::scene::Scene;
+use crate::trace::{trace_isolated, trace_samples, Camera, PartMask, SampleBuffer, TraceStats};
+use std::time::Instant;
+
+/// A feature to compute over a part set.
+#[derive(Clone, Copy, Debug)]
+pub struct FeatureQuery {
+    pub kind: FeatureKind,
+    pub mask: PartMask,
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StageTimes {
+    pub pose_skin_bvh_ms: f64,
+    pub trace_ms: f64,
+    pub features_ms: f64,
+    pub total_ms: f64,
+}
+
+pub struct Evaluation {
+    pub values: Vec<FeatureOutput>,
+    pub samples: SampleBuffer,
+    pub stats: TraceStats,
+    pub times: StageTimes,
+}
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}
+
+/// Runs one evaluation. Queries whose kind has no estimator yet must be rejected by the
+/// caller; here they panic.
+pub fn evaluate(
+    scene: &Scene,
+    locals: &[Transform],
+    camera: &Camera,
+    queries: &[FeatureQuery],
+) -> Evaluation {
+    let t0 = Instant::now();
+    let character = scene.pose_character(locals);
+    let pose_ms = ms(t0);
+
+    let t1 = Instant::now();
+    let mut samples = SampleBuffer::default();
+    let mut stats = trace_samples(
+        &scene.environment,
+        &character,
+        &scene.lights,
+        &scene.perception,
+        camera,
+        false,
+        &mut samples,
+    );
+    // One unoccluded trace per distinct part set that needs it.
+    let mut unoccluded: Vec<(PartMask, Vec<bool>)> = Vec::new();
+    for q in queries {
+        let f = feature_for(q.kind).expect("feature kind validated by the caller");
+        if f.needs_unoccluded() && !unoccluded.iter().any(|(m, _)| *m == q.mask) {
+            let mut buf = Vec::new();
+            stats.primary_rays += trace_isolated(&character, &q.mask, camera, &mut buf);
+            unoccluded.push((q.mask, buf));
+        }
+    }
+    let trace_ms = ms(t1);
+
+    let t2 = Instant::now();
+    let values = queries
+        .iter()
+        .map(|q| {
+            let input = FeatureInput {
+                samples: &samples,
+                mask: &q.mask,
+                unoccluded: unoccluded
+                    .iter()
+                    .find(|(m, _)| *m == q.mask)
+                    .map(|(_, b)| &b[..]),
+            };
+            feature_for(q.kind).unwrap().evaluate(&input)
+        })
+        .collect();
+    let features_ms = ms(t2);
+    Evaluation {
+        values,
+        samples,
+        stats,
+        times: StageTimes {
+            pose_skin_bvh_ms: pose_ms,
+            trace_ms,
+            features_ms,
+            total_ms: ms(t0),
+        },
+    }
+}

@@ -1,0 +1,19 @@
+//! `coverage = |M(P)| / (W·H)`.
+use super::{Feature, FeatureInput, FeatureKind, FeatureOutput};
+
+pub struct Coverage;
+
+impl Feature for Coverage {
+    fn kind(&self) -> FeatureKind {
+        FeatureKind::Coverage
+    }
+
+    fn evaluate(&self, input: &FeatureInput) -> FeatureOutput {
+        let n = input.perceived().count() as u64;
+        FeatureOutput {
+            value: n as f64 / input.pixel_count() as f64,
+            perceived_pixels: n,
+            unoccluded_pixels: 0,
+        }
+    }
+}

@@ -1,0 +1,77 @@
+//! Visual motion features: scalars reduced from the per-pixel [`SampleBuffer`].
+//!
+//! Enters: the sample buffer of one evaluation, the part set `P` as a [`PartMask`],
+//! and (for visibility) the part set's unoccluded pixels. Leaves: one
+//! [`FeatureOutput`] per query. Definitions: DESIGN.md §2. A new scalar feature is one
+//! small module implementing [`Feature`].
+
+mod centroid;
+mod coverage;
+mod extension;
+mod visibility;
+
+use crate::trace::{PartMask, SampleBuffer};
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum FeatureKind {
+    Coverage,
+    HExtension,
+    VExtension,
+    MotionCoverage,
+    Visibility,
+    CentroidX,
+    CentroidY,
+}
+
+/// What a feature reads.
+pub struct FeatureInput<'a> {
+    pub samples: &'a SampleBuffer,
+    pub mask: &'a PartMask,
+    /// Pixels of `P` with all other geometry removed and lighting ignored.
+    pub unoccluded: Option<&'a [bool]>,
+}
+
+impl FeatureInput<'_> {
+    /// Iterates `(x, y)` of the perceived pixels `M(P)`.
+    pub fn perceived(&self) -> impl Iterator<Item = (u32, u32)> + '_ {
+        let w = self.samples.width;
+        (0..self.samples.part.len())
+            .filter(|&k| self.samples.perceived(k, self.mask))
+            .map(move |k| (k as u32 % w, k as u32 / w))
+    }
+
+    pub fn pixel_count(&self) -> u64 {
+        self.samples.width as u64 * self.samples.height as u64
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct FeatureOutput {
+    pub value: f64,
+    /// `|M(P)|`.
+    pub perceived_pixels: u64,
+    /// Unoccluded pixel count of `P` (visibility only; 0 otherwise).
+    pub unoccluded_pixels: u64,
+}
+
+pub trait Feature: Sync {
+    fn kind(&self) -> FeatureKind;
+    /// Whether [`FeatureInput::unoccluded`] must be filled.
+    fn needs_unoccluded(&self) -> bool {
+        false
+    }
+    fn evaluate(&self, input: &FeatureInput) -> FeatureOutput;
+}
+
+/// The estimator for `kind`, or `None` where it is not implemented yet.
+pub fn feature_for(kind: FeatureKind) -> Option<&'static dyn Feature> {
+    Some(match kind {
+        FeatureKind::Coverage => &coverage::Coverage,
+        FeatureKind::HExtension => &extension::HExtension,
+        FeatureKind::VExtension => &extension::VExtension,
+        FeatureKind::Visibility => &visibility::Visibility,
+        FeatureKind::CentroidX => &centroid::CentroidX,
+        FeatureKind::CentroidY => &centroid::CentroidY,
+        FeatureKind::MotionCoverage => return None,
+    })
+}

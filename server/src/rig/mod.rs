@@ -1,0 +1,13 @@
+//! Skeletons, poses and skinning: the runtime half of the character.
+//!
+//! Enters: a [`Skeleton`] (joints ordered parents-first, rest local transforms),
+//! local poses (one [`Transform`] per joint) and skinned meshes. Leaves: model-space
+//! joint matrices and skinned vertex positions, written into caller-owned buffers.
+
+mod clip;
+mod skeleton;
+mod skin;
+
+pub use clip::{Clip, Interpolation, Track, TrackValues};
+pub use skeleton::{local_to_model, Skeleton, Transform};
+pub use skin::{skin_positions, SkinnedMesh};

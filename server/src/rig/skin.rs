@@ -1,0 +1,33 @@
+//! Linear blend skinning.
+use glam::{Mat4, Vec3};
+
+/// A mesh bound to skeleton joints: bind-pose positions plus up to four joint
+/// influences per vertex. Influences index the skeleton directly (the importer maps
+/// glTF skin-joint slots to skeleton joints).
+#[derive(Clone, Debug, Default)]
+pub struct SkinnedMesh {
+    pub positions: Vec<Vec3>,
+    pub joints: Vec<[u16; 4]>,
+    pub weights: Vec<[f32; 4]>,
+}
+
+/// Writes `Σ w_i · skin[j_i] · p` for every vertex into `out`. `skin[j]` is
+/// `model[j] * inverse_bind[j]` for skeleton joint `j`.
+///
+/// # Panics
+/// When `out` is shorter than the mesh, or an influence names a joint outside `skin`.
+pub fn skin_positions(mesh: &SkinnedMesh, skin: &[Mat4], out: &mut [Vec3]) {
+    assert!(out.len() >= mesh.positions.len());
+    for (v, o) in out.iter_mut().enumerate().take(mesh.positions.len()) {
+        let p = mesh.positions[v];
+        let js = mesh.joints[v];
+        let ws = mesh.weights[v];
+        let mut acc = Vec3::ZERO;
+        for k in 0..4 {
+            if ws[k] != 0.0 {
+                acc += ws[k] * skin[js[k] as usize].transform_point3(p);
+            }
+        }
+        *o = acc;
+    }
+}

@@ -1,0 +1,403 @@
+//! glTF 2.0 / GLB import into offline asset data.
+//!
+//! Enters: the bytes of a `.glb` (or self-contained `.gltf`). Leaves: an
+//! [`ImportedAsset`] — every node of the default scene as a skeleton joint
+//! (parents first), meshes bound to a skin or rigidly to a node, clips and punctual
+//! lights. Nothing here is used per frame; [`super::model`] turns it into runtime data.
+use crate::error::{EngineError, Result};
+use crate::rig::{Clip, Interpolation, Skeleton, Track, TrackValues, Transform};
+use glam::{Mat4, Quat, Vec3};
+
+/// How a mesh instance follows the skeleton.
+#[derive(Clone, Debug)]
+pub enum Binding {
+    /// Linear-blend skinned; influences index skeleton joints.
+    Skinned {
+        joints: Vec<[u16; 4]>,
+        weights: Vec<[f32; 4]>,
+    },
+    /// Rigidly attached to one skeleton joint (the node that instantiates the mesh).
+    Rigid { joint: usize },
+}
+
+/// One glTF primitive instanced by one node, with positions in the space its binding
+/// expects (bind space for skinned, node-local for rigid).
+#[derive(Clone, Debug)]
+pub struct MeshInstance {
+    pub mesh_name: String,
+    pub node_name: String,
+    /// Part tag from the mesh's `extras.part`, if any.
+    pub extras_part: Option<String>,
+    pub material_name: String,
+    pub positions: Vec<Vec3>,
+    pub triangles: Vec<[u32; 3]>,
+    /// Rec. 709 luminance of the material's linear base colour factor.
+    pub albedo: f32,
+    pub binding: Binding,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LightKind {
+    Point,
+    Directional,
+    Spot { inner_cone: f32, outer_cone: f32 },
+}
+
+#[derive(Clone, Debug)]
+pub struct LightDef {
+    pub name: String,
+    pub kind: LightKind,
+    pub intensity: f32,
+    pub color: Vec3,
+    /// World position at rest (point, spot).
+    pub position: Vec3,
+    /// World direction the light travels (directional, spot): the node's −Z.
+    pub direction: Vec3,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct ImportedAsset {
+    pub skeleton: Skeleton,
+    /// Inverse bind matrix per skeleton joint (identity for nodes no skin uses).
+    pub inverse_bind: Vec<Mat4>,
+    /// Skeleton joints that some skin uses, ascending.
+    pub skin_joints: Vec<usize>,
+    pub meshes: Vec<MeshInstance>,
+    pub clips: Vec<Clip>,
+    pub lights: Vec<LightDef>,
+    /// The default scene's `extras`, raw JSON (`null` when absent).
+    pub scene_extras: serde_json::Value,
+}
+
+/// Rec. 709 luma of a linear RGB colour.
+pub fn rec709_luminance(rgb: [f32; 3]) -> f32 {
+    0.2126 * rgb[0] + 0.7152 * rgb[1] + 0.0722 * rgb[2]
+}
+
+fn import_err(msg: impl Into<String>) -> EngineError {
+    EngineError::Import(msg.into())
+}
+
+fn extras_json(extras: &gltf::json::Extras) -> serde_json::Value {
+    extras
+        .as_ref()
+        .and_then(|raw| serde_json::from_str(raw.get()).ok())
+        .unwrap_or(serde_json::Value::Null)
+}
+
+fn finite3(v: [f32; 3]) -> bool {
+    v.iter().all(|x| x.is_finite())
+}
+
+/// Imports a GLB or self-contained glTF from memory.
+pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
+    let (doc, buffers, _images) =
+        gltf::import_slice(bytes).map_err(|e| import_err(format!("glTF: {e}")))?;
+    let scene = doc
+        .default_scene()
+        .or_else(|| doc.scenes().next())
+        .ok_or_else(|| import_err("the file has no scene"))?;
+
+    // Skeleton: every node reachable from the scene roots, parents first.
+    let node_count = doc.nodes().count();
+    let mut joint_of_node = vec![usize::MAX; node_count];
+    let mut skeleton = Skeleton::default();
+    let mut stack: Vec<(gltf::Node, Option<usize>)> =
+        scene.nodes().map(|n| (n, None)).collect::<Vec<_>>();
+    stack.reverse();
+    while let Some((node, parent)) = stack.pop() {
+        if joint_of_node[node.index()] != usize::MAX {
+            return Err(import_err(format!(
+                "node {} is reached twice: the node hierarchy has a cycle or a shared child",
+                node.index()
+            )));
+        }
+        let (t, r, s) = node.transform().decomposed();
+        if !finite3(t) || !finite3(s) || !r.iter().all(|x| x.is_finite()) {
+            return Err(import_err(format!(
+                "node {} has a non-finite transform",
+                node.index()
+            )));
+        }
+        let j = skeleton.len();
+        joint_of_node[node.index()] = j;
+        skeleton.names.push(
+            node.name()
+                .map_or_else(|| format!("node_{}", node.index()), str::to_owned),
+        );
+        skeleton.parents.push(parent);
+        skeleton.rest.push(Transform {
+            translation: Vec3::from(t),
+            rotation: Quat::from_array(r).normalize(),
+            scale: Vec3::from(s),
+        });
+        let mut children: Vec<_> = node.children().map(|c| (c, Some(j))).collect();
+        children.reverse();
+        stack.extend(children);
+    }
+
+    let mut inverse_bind = vec![Mat4::IDENTITY; skeleton.len()];
+    let mut skin_joints = Vec::new();
+    for skin in doc.skins() {
+        let reader = skin.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+        let ibms: Vec<Mat4> = match reader.read_inverse_bind_matrices() {
+            Some(it) => it.map(|m| Mat4::from_cols_array_2d(&m)).collect(),
+            None => vec![Mat4::IDENTITY; skin.joints().count()],
+        };
+        for (slot, joint) in skin.joints().enumerate() {
+            let j = joint_of_node[joint.index()];
+            if j == usize::MAX {
+                return Err(import_err(format!(
+                    "skin {} joint {} is not in the scene",
+                    skin.index(),
+                    joint.index()
+                )));
+            }
+            let ibm = *ibms.get(slot).ok_or_else(|| {
+                import_err(format!(
+                    "skin {} has fewer inverse bind matrices than joints",
+                    skin.index()
+                ))
+            })?;
+            inverse_bind[j] = ibm;
+            skin_joints.push(j);
+        }
+    }
+
+    let mut meshes = Vec::new();
+    for node in doc.nodes() {
+        let Some(mesh) = node.mesh() else { continue };
+        let j = joint_of_node[node.index()];
+        if j == usize::MAX {
+            continue; // not part of the scene
+        }
+        let skin_joints: Option<Vec<usize>> = node
+            .skin()
+            .map(|s| s.joints().map(|n| joint_of_node[n.index()]).collect());
+        let extras = extras_json(mesh.extras());
+        let extras_part = extras
+            .get("part")
+            .and_then(|p| p.as_str())
+            .map(str::to_owned);
+        for prim in mesh.primitives() {
+            if prim.mode() != gltf::mesh::Mode::Triangles {
+                return Err(import_err(format!(
+                    "mesh '{}': primitive mode {:?} is not supported (triangles only)",
+                    mesh.name().unwrap_or("?"),
+                    prim.mode()
+                )));
+            }
+            let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+            let positions: Vec<Vec3> = reader
+                .read_positions()
+                .ok_or_else(|| {
+                    import_err(format!(
+                        "mesh '{}' has no POSITION",
+                        mesh.name().unwrap_or("?")
+                    ))
+                })?
+                .map(Vec3::from)
+                .collect();
+            if positions.iter().any(|p| !p.is_finite()) {
+                return Err(import_err(format!(
+                    "mesh '{}' has non-finite positions",
+                    mesh.name().unwrap_or("?")
+                )));
+            }
+            let flat: Vec<u32> = match reader.read_indices() {
+                Some(ix) => ix.into_u32().collect(),
+                None => (0..positions.len() as u32).collect(),
+            };
+            if !flat.len().is_multiple_of(3) {
+                return Err(import_err(format!(
+                    "mesh '{}': index count {} is not a multiple of 3",
+                    mesh.name().unwrap_or("?"),
+                    flat.len()
+                )));
+            }
+            if let Some(bad) = flat.iter().find(|&&i| i as usize >= positions.len()) {
+                return Err(import_err(format!(
+                    "mesh '{}': index {bad} out of range (vertex count {})",
+                    mesh.name().unwrap_or("?"),
+                    positions.len()
+                )));
+            }
+            let triangles: Vec<[u32; 3]> =
+                flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+            let material = prim.material();
+            let base = material.pbr_metallic_roughness().base_color_factor();
+            let albedo = rec709_luminance([base[0], base[1], base[2]]);
+            let binding = match (&skin_joints, reader.read_joints(0), reader.read_weights(0)) {
+                (Some(map), Some(js), Some(ws)) => {
+                    let raw: Vec<[u16; 4]> = js.into_u16().collect();
+                    let weights: Vec<[f32; 4]> = ws.into_f32().collect();
+                    if raw.len() != positions.len() || weights.len() != positions.len() {
+                        return Err(import_err(format!(
+                            "mesh '{}': JOINTS_0/WEIGHTS_0 count differs from POSITION",
+                            mesh.name().unwrap_or("?")
+                        )));
+                    }
+                    let mut joints = Vec::with_capacity(raw.len());
+                    let mut norm = Vec::with_capacity(raw.len());
+                    for (js, ws) in raw.iter().zip(&weights) {
+                        let mut out = [0u16; 4];
+                        for k in 0..4 {
+                            let slot = js[k] as usize;
+                            if ws[k] != 0.0 {
+                                let jj = *map.get(slot).ok_or_else(|| {
+                                    import_err(format!(
+                                        "mesh '{}': joint slot {slot} out of range (skin has {})",
+                                        mesh.name().unwrap_or("?"),
+                                        map.len()
+                                    ))
+                                })?;
+                                out[k] = jj as u16;
+                            }
+                        }
+                        let sum: f32 = ws.iter().sum();
+                        if !sum.is_finite() || sum <= 0.0 || ws.iter().any(|w| *w < 0.0) {
+                            return Err(import_err(format!(
+                                "mesh '{}': invalid skin weights {ws:?}",
+                                mesh.name().unwrap_or("?")
+                            )));
+                        }
+                        joints.push(out);
+                        norm.push(ws.map(|w| w / sum));
+                    }
+                    Binding::Skinned {
+                        joints,
+                        weights: norm,
+                    }
+                }
+                _ => Binding::Rigid { joint: j },
+            };
+            meshes.push(MeshInstance {
+                mesh_name: mesh
+                    .name()
+                    .map_or_else(|| format!("mesh_{}", mesh.index()), str::to_owned),
+                node_name: skeleton.names[j].clone(),
+                extras_part: extras_part.clone(),
+                material_name: material.name().unwrap_or("").to_owned(),
+                positions,
+                triangles,
+                albedo,
+                binding,
+            });
+        }
+    }
+
+    let mut clips = Vec::new();
+    for (ai, anim) in doc.animations().enumerate() {
+        let mut tracks = Vec::new();
+        let mut duration = 0.0f32;
+        for ch in anim.channels() {
+            let j = joint_of_node[ch.target().node().index()];
+            if j == usize::MAX {
+                continue;
+            }
+            let interpolation = match ch.sampler().interpolation() {
+                gltf::animation::Interpolation::Step => Interpolation::Step,
+                _ => Interpolation::Linear,
+            };
+            let reader = ch.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+            let times: Vec<f32> = reader
+                .read_inputs()
+                .ok_or_else(|| import_err(format!("animation {ai}: channel without input")))?
+                .collect();
+            if times.is_empty()
+                || times.iter().any(|t| !t.is_finite())
+                || times.windows(2).any(|w| w[1] < w[0])
+            {
+                return Err(import_err(format!(
+                    "animation {ai}: key times must be finite and increasing"
+                )));
+            }
+            use gltf::animation::util::ReadOutputs;
+            let values = match reader.read_outputs() {
+                Some(ReadOutputs::Translations(v)) => {
+                    TrackValues::Translation(v.map(Vec3::from).collect())
+                }
+                Some(ReadOutputs::Scales(v)) => TrackValues::Scale(v.map(Vec3::from).collect()),
+                Some(ReadOutputs::Rotations(v)) => TrackValues::Rotation(
+                    v.into_f32()
+                        .map(|q| Quat::from_array(q).normalize())
+                        .collect(),
+                ),
+                _ => continue, // morph weights do not move geometry we trace
+            };
+            let n = match &values {
+                TrackValues::Translation(v) | TrackValues::Scale(v) => v.len(),
+                TrackValues::Rotation(v) => v.len(),
+            };
+            if n != times.len() {
+                return Err(import_err(format!(
+                    "animation {ai}: {} keys but {} values (cubic-spline tracks are not supported yet)",
+                    times.len(),
+                    n
+                )));
+            }
+            duration = duration.max(*times.last().unwrap());
+            tracks.push(Track {
+                joint: j,
+                times,
+                values,
+                interpolation,
+            });
+        }
+        let name = anim
+            .name()
+            .map_or_else(|| format!("animation_{ai}"), str::to_owned);
+        clips.push(Clip {
+            name,
+            duration,
+            tracks,
+        });
+    }
+
+    // Lights at their rest world placement.
+    let mut model = vec![Mat4::IDENTITY; skeleton.len()];
+    crate::rig::local_to_model(&skeleton, Mat4::IDENTITY, &skeleton.rest, 0, &mut model);
+    let mut lights = Vec::new();
+    for node in doc.nodes() {
+        let Some(light) = node.light() else { continue };
+        let j = joint_of_node[node.index()];
+        if j == usize::MAX {
+            continue;
+        }
+        use gltf::khr_lights_punctual::Kind;
+        let kind = match light.kind() {
+            Kind::Point => LightKind::Point,
+            Kind::Directional => LightKind::Directional,
+            Kind::Spot {
+                inner_cone_angle,
+                outer_cone_angle,
+            } => LightKind::Spot {
+                inner_cone: inner_cone_angle,
+                outer_cone: outer_cone_angle,
+            },
+        };
+        lights.push(LightDef {
+            name: light
+                .name()
+                .map(str::to_owned)
+                .unwrap_or_else(|| skeleton.names[j].clone()),
+            kind,
+            intensity: light.intensity(),
+            color: Vec3::from(light.color()),
+            position: model[j].transform_point3(Vec3::ZERO),
+            direction: model[j].transform_vector3(Vec3::NEG_Z).normalize_or_zero(),
+        });
+    }
+
+    skin_joints.sort_unstable();
+    skin_joints.dedup();
+    Ok(ImportedAsset {
+        skeleton,
+        inverse_bind,
+        skin_joints,
+        meshes,
+        clips,
+        lights,
+        scene_extras: extras_json(scene.extras()),
+    })
+}

@@ -1,0 +1,373 @@
+//! Runtime scene data built from imported assets.
+use super::import::{Binding, ImportedAsset, LightKind as ImportedLightKind};
+use super::{CameraDescriptor, SceneDescriptor};
+use crate::error::{EngineError, Result};
+use crate::rig::{local_to_model, skin_positions, Clip, Skeleton, SkinnedMesh, Transform};
+use crate::trace::{
+    Light, LightKind, PartId, PartMask, Perception, TriangleSet, PART_ENVIRONMENT, PART_FIRST,
+};
+use glam::{Mat4, Quat, Vec3, Vec3A};
+use obvhs::triangle::Triangle;
+use std::sync::Arc;
+
+/// How a character mesh follows the skeleton.
+#[derive(Clone, Debug)]
+pub enum MeshBind {
+    Skinned(SkinnedMesh),
+    /// Positions in the joint's local space.
+    Rigid {
+        joint: usize,
+        positions: Vec<Vec3>,
+    },
+}
+
+#[derive(Clone, Debug)]
+pub struct CharacterMesh {
+    pub name: String,
+    pub part: String,
+    pub bind: MeshBind,
+    pub triangles: Vec<[u32; 3]>,
+    pub albedo: f32,
+}
+
+impl CharacterMesh {
+    fn vertex_count(&self) -> usize {
+        match &self.bind {
+            MeshBind::Skinned(m) => m.positions.len(),
+            MeshBind::Rigid { positions, .. } => positions.len(),
+        }
+    }
+}
+
+/// A character: skeleton, skinned and rigid meshes, clips. Shared between scenes.
+#[derive(Clone, Debug)]
+pub struct CharacterModel {
+    pub skeleton: Skeleton,
+    pub inverse_bind: Vec<Mat4>,
+    /// The skeleton's root joint: the top-most skinned joint (0 without skins).
+    pub root_joint: usize,
+    pub meshes: Vec<CharacterMesh>,
+    pub clips: Vec<Clip>,
+}
+
+impl CharacterModel {
+    /// Part tags: the mesh's `extras.part`, else the mesh name.
+    pub fn from_imported(asset: &ImportedAsset) -> Result<CharacterModel> {
+        if asset.meshes.is_empty() {
+            return Err(EngineError::Import("the character has no meshes".into()));
+        }
+        let meshes = asset
+            .meshes
+            .iter()
+            .map(|m| CharacterMesh {
+                name: m.mesh_name.clone(),
+                part: m.extras_part.clone().unwrap_or_else(|| m.mesh_name.clone()),
+                bind: match &m.binding {
+                    Binding::Skinned { joints, weights } => MeshBind::Skinned(SkinnedMesh {
+                        positions: m.positions.clone(),
+                        joints: joints.clone(),
+                        weights: weights.clone(),
+                    }),
+                    Binding::Rigid { joint } => MeshBind::Rigid {
+                        joint: *joint,
+                        positions: m.positions.clone(),
+                    },
+                },
+                triangles: m.triangles.clone(),
+                albedo: m.albedo,
+            })
+            .collect();
+        Ok(CharacterModel {
+            skeleton: asset.skeleton.clone(),
+            inverse_bind: asset.inverse_bind.clone(),
+            root_joint: asset.skin_joints.first().copied().unwrap_or(0),
+            meshes,
+            clips: asset.clips.clone(),
+        })
+    }
+
+    pub fn triangle_count(&self) -> usize {
+        self.meshes.iter().map(|m| m.triangles.len()).sum()
+    }
+
+    pub fn clip(&self, name: &str) -> Option<&Clip> {
+        self.clips.iter().find(|c| c.name == name)
+    }
+
+    /// Part names in first-seen mesh order, without repeats.
+    pub fn part_names(&self) -> Vec<String> {
+        let mut out: Vec<String> = Vec::new();
+        for m in &self.meshes {
+            if !out.contains(&m.part) {
+                out.push(m.part.clone());
+            }
+        }
+        out
+    }
+}
+
+/// Rigid geometry baked into one space (an environment in world space, a prop in its
+/// attachment space), with its lights.
+#[derive(Clone, Debug, Default)]
+pub struct StaticModel {
+    pub positions: Vec<Vec3>,
+    pub triangles: Vec<[u32; 3]>,
+    pub albedo: Vec<f32>,
+    pub lights: Vec<Light>,
+}
+
+impl StaticModel {
+    /// Bakes every mesh at its rest placement; skinned meshes at their bind pose.
+    pub fn from_imported(asset: &ImportedAsset) -> StaticModel {
+        let mut model = vec![Mat4::IDENTITY; asset.skeleton.len()];
+        local_to_model(
+            &asset.skeleton,
+            Mat4::IDENTITY,
+            &asset.skeleton.rest,
+            0,
+            &mut model,
+        );
+        let mut out = StaticModel::default();
+        for m in &asset.meshes {
+            let base = out.positions.len() as u32;
+            let xf = match m.binding {
+                Binding::Rigid { joint } => model[joint],
+                Binding::Skinned { .. } => Mat4::IDENTITY,
+            };
+            out.positions
+                .extend(m.positions.iter().map(|p| xf.transform_point3(*p)));
+            out.triangles
+                .extend(m.triangles.iter().map(|t| t.map(|i| i + base)));
+            out.albedo
+                .extend(std::iter::repeat_n(m.albedo, m.triangles.len()));
+        }
+        out.lights = asset
+            .lights
+            .iter()
+            .map(|l| Light {
+                name: l.name.clone(),
+                intensity: l.intensity * super::import::rec709_luminance(l.color.to_array()),
+                casts_shadows: true,
+                kind: match l.kind {
+                    ImportedLightKind::Point => LightKind::Point {
+                        position: l.position,
+                    },
+                    ImportedLightKind::Directional => LightKind::Directional {
+                        direction: l.direction,
+                    },
+                    ImportedLightKind::Spot {
+                        inner_cone,
+                        outer_cone,
+                    } => LightKind::Spot {
+                        position: l.position,
+                        direction: l.direction,
+                        inner_cone,
+                        outer_cone,
+                    },
+                },
+            })
+            .collect();
+        out
+    }
+
+    fn world_triangles(&self, xf: Mat4) -> impl Iterator<Item = Triangle> + '_ {
+        self.triangles.iter().map(move |t| Triangle {
+            v0: Vec3A::from(xf.transform_point3(self.positions[t[0] as usize])),
+            v1: Vec3A::from(xf.transform_point3(self.positions[t[1] as usize])),
+            v2: Vec3A::from(xf.transform_point3(self.positions[t[2] as usize])),
+        })
+    }
+}
+
+/// A rigid prop attached to a character joint.
+#[derive(Clone, Debug)]
+pub struct Prop {
+    pub part: String,
+    pub joint: usize,
+    pub offset: Mat4,
+    pub model: Arc<StaticModel>,
+}
+
+/// Everything the evaluator needs about one scene. Immutable once built.
+pub struct Scene {
+    pub id: String,
+    pub name: String,
+    pub description: String,
+    pub built_in: bool,
+    pub character: Arc<CharacterModel>,
+    pub character_root: Mat4,
+    pub props: Vec<Prop>,
+    /// The static environment with its BVH, built once.
+    pub environment: TriangleSet,
+    pub lights: Vec<Light>,
+    pub perception: Perception,
+    /// Part names; part `k` has id `PART_FIRST + k`.
+    pub parts: Vec<String>,
+    pub default_camera: CameraDescriptor,
+    /// Per character mesh, the part id of its triangles.
+    mesh_part: Vec<PartId>,
+    prop_part: Vec<PartId>,
+}
+
+fn quat(q: [f32; 4], field: &str) -> Result<Quat> {
+    let q = Quat::from_array(q);
+    if !q.is_finite() || q.length_squared() < 1e-12 {
+        return Err(EngineError::invalid(
+            field,
+            "must be a finite non-zero quaternion",
+        ));
+    }
+    Ok(q.normalize())
+}
+
+impl Scene {
+    /// Assembles a scene. `resolve` maps an asset name in the descriptor to its import.
+    pub fn build(
+        id: String,
+        built_in: bool,
+        desc: &SceneDescriptor,
+        character: Arc<CharacterModel>,
+        environment: Option<&StaticModel>,
+        mut resolve_prop: impl FnMut(&str) -> Result<Arc<StaticModel>>,
+    ) -> Result<Scene> {
+        let mut parts = character.part_names();
+        let mut props = Vec::new();
+        for (k, p) in desc.props.iter().enumerate() {
+            let joint = character.skeleton.find(&p.joint).ok_or_else(|| {
+                EngineError::not_found(
+                    format!("props[{k}].joint"),
+                    format!("unknown joint '{}'", p.joint),
+                )
+            })?;
+            let offset = Mat4::from_rotation_translation(
+                quat(p.rotation, &format!("props[{k}].rotation"))?,
+                Vec3::from(p.translation),
+            );
+            if !parts.contains(&p.part) {
+                parts.push(p.part.clone());
+            }
+            props.push(Prop {
+                part: p.part.clone(),
+                joint,
+                offset,
+                model: resolve_prop(&p.asset)?,
+            });
+        }
+        if parts.len() + PART_FIRST as usize > PartMask::MAX_PARTS {
+            return Err(EngineError::invalid(
+                "parts",
+                format!(
+                    "at most {} parts per scene",
+                    PartMask::MAX_PARTS - PART_FIRST as usize
+                ),
+            ));
+        }
+        let id_of =
+            |name: &str| PART_FIRST + parts.iter().position(|p| p == name).unwrap() as PartId;
+        let mesh_part = character.meshes.iter().map(|m| id_of(&m.part)).collect();
+        let prop_part = props.iter().map(|p| id_of(&p.part)).collect();
+
+        let (environment, lights) = match environment {
+            Some(env) => {
+                let tris: Vec<Triangle> = env.world_triangles(Mat4::IDENTITY).collect();
+                let n = tris.len();
+                (
+                    TriangleSet::build(tris, vec![PART_ENVIRONMENT; n], env.albedo.clone()),
+                    env.lights.clone(),
+                )
+            }
+            None => (TriangleSet::default(), Vec::new()),
+        };
+        let t = &desc.character_transform;
+        let character_root = Mat4::from_rotation_translation(
+            quat(t.rotation, "character_transform.rotation")?,
+            Vec3::from(t.translation),
+        );
+        Ok(Scene {
+            id,
+            name: desc.name.clone(),
+            description: desc.description.clone(),
+            built_in,
+            character,
+            character_root,
+            props,
+            environment,
+            lights,
+            perception: Perception {
+                lighting_enabled: desc.lighting.enabled,
+                ambient: desc.lighting.ambient,
+                tau: desc.lighting.tau,
+            },
+            parts,
+            default_camera: desc.observer.clone(),
+            mesh_part,
+            prop_part,
+        })
+    }
+
+    pub fn part_id(&self, name: &str) -> Option<PartId> {
+        self.parts
+            .iter()
+            .position(|p| p == name)
+            .map(|k| PART_FIRST + k as PartId)
+    }
+
+    pub fn rest_pose(&self) -> Vec<Transform> {
+        self.character.skeleton.rest.clone()
+    }
+
+    pub fn character_triangle_count(&self) -> usize {
+        self.character.triangle_count()
+            + self
+                .props
+                .iter()
+                .map(|p| p.model.triangles.len())
+                .sum::<usize>()
+    }
+
+    /// Forward kinematics, skinning and the character BVH for one pose: the dynamic
+    /// half of an evaluation. `model` is scratch for joint matrices.
+    pub fn pose_character(&self, locals: &[Transform]) -> TriangleSet {
+        let skel = &self.character.skeleton;
+        let mut model = vec![Mat4::IDENTITY; skel.len()];
+        local_to_model(skel, self.character_root, locals, 0, &mut model);
+        let skin: Vec<Mat4> = model
+            .iter()
+            .zip(&self.character.inverse_bind)
+            .map(|(m, ib)| *m * *ib)
+            .collect();
+        let n = self.character_triangle_count();
+        let mut tris = Vec::with_capacity(n);
+        let mut part = Vec::with_capacity(n);
+        let mut albedo = Vec::with_capacity(n);
+        let mut scratch: Vec<Vec3> = Vec::new();
+        for (mesh, &pid) in self.character.meshes.iter().zip(&self.mesh_part) {
+            scratch.clear();
+            scratch.resize(mesh.vertex_count(), Vec3::ZERO);
+            match &mesh.bind {
+                MeshBind::Skinned(s) => skin_positions(s, &skin, &mut scratch),
+                MeshBind::Rigid { joint, positions } => {
+                    for (o, p) in scratch.iter_mut().zip(positions) {
+                        *o = model[*joint].transform_point3(*p);
+                    }
+                }
+            }
+            for t in &mesh.triangles {
+                tris.push(Triangle {
+                    v0: Vec3A::from(scratch[t[0] as usize]),
+                    v1: Vec3A::from(scratch[t[1] as usize]),
+                    v2: Vec3A::from(scratch[t[2] as usize]),
+                });
+            }
+            part.extend(std::iter::repeat_n(pid, mesh.triangles.len()));
+            albedo.extend(std::iter::repeat_n(mesh.albedo, mesh.triangles.len()));
+        }
+        for (prop, &pid) in self.props.iter().zip(&self.prop_part) {
+            let xf = model[prop.joint] * prop.offset;
+            tris.extend(prop.model.world_triangles(xf));
+            part.extend(std::iter::repeat_n(pid, prop.model.triangles.len()));
+            albedo.extend(prop.model.albedo.iter().copied());
+        }
+        TriangleSet::build(tris, part, albedo)
+    }
+}

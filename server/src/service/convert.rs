@@ -1,0 +1,281 @@
+//! Request validation: proto messages in, engine values out, every error naming the
+//! field path and the limit.
+use crate::error::{EngineError, Result};
+use crate::eval::FeatureQuery;
+use crate::features::FeatureKind;
+use crate::rig::Transform;
+use crate::scene::Scene;
+use crate::trace::{Camera, CameraError, PartMask};
+use glam::{Quat, Vec3};
+use viswarp_proto::v1 as pb;
+
+pub const MAX_FEATURES: usize = 64;
+pub const MAX_PARTS_PER_FEATURE: usize = 64;
+pub const MAX_JOINT_ROTATIONS: usize = 256;
+pub const MAX_NAME_BYTES: usize = 128;
+
+pub fn name_field(value: &str, field: &str) -> Result<()> {
+    if value.len() > MAX_NAME_BYTES {
+        return Err(EngineError::invalid(
+            field,
+            format!(
+                "must be at most {MAX_NAME_BYTES} bytes, got {}",
+                value.len()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+pub fn vec3(v: Option<&pb::Vec3>, field: &str) -> Result<Option<Vec3>> {
+    match v {
+        None => Ok(None),
+        Some(v) => {
+            let out = Vec3::new(v.x, v.y, v.z);
+            if !out.is_finite() {
+                return Err(EngineError::invalid(
+                    field,
+                    format!("must be finite, got ({}, {}, {})", v.x, v.y, v.z),
+                ));
+            }
+            Ok(Some(out))
+        }
+    }
+}
+
+pub fn quat(q: &pb::Quat, field: &str) -> Result<Quat> {
+    let out = Quat::from_xyzw(q.x, q.y, q.z, q.w);
+    if !out.is_finite() {
+        return Err(EngineError::invalid(field, "must be finite"));
+    }
+    if out.length_squared() < 1e-12 {
+        return Err(EngineError::invalid(field, "must be a non-zero quaternion"));
+    }
+    Ok(out.normalize())
+}
+
+fn camera_error(e: CameraError, field: &str) -> EngineError {
+    let sub = match &e {
+        CameraError::NotFinite(name) => *name,
+        CameraError::TargetAtPosition => "look_at.target",
+        CameraError::UpParallel => "look_at.up",
+        CameraError::ZeroRotation => "rotation",
+        CameraError::Fov(_) => "fov_y_deg",
+        CameraError::Raster(w, _, _) => {
+            if *w == 0 || *w > crate::trace::MAX_RASTER_SIDE {
+                "width_px"
+            } else {
+                "height_px"
+            }
+        }
+    };
+    EngineError::invalid(format!("{field}.{sub}"), e.to_string())
+}
+
+/// A camera; `field` is its path in the request (e.g. `camera`).
+pub fn camera(c: Option<&pb::Camera>, field: &str) -> Result<Camera> {
+    let c = c.ok_or_else(|| EngineError::invalid(field, "is required"))?;
+    let position = vec3(c.position.as_ref(), &format!("{field}.position"))?
+        .ok_or_else(|| EngineError::invalid(format!("{field}.position"), "is required"))?;
+    let r = match &c.orientation {
+        Some(pb::camera::Orientation::LookAt(la)) => {
+            let target =
+                vec3(la.target.as_ref(), &format!("{field}.look_at.target"))?.ok_or_else(|| {
+                    EngineError::invalid(format!("{field}.look_at.target"), "is required")
+                })?;
+            let up = vec3(la.up.as_ref(), &format!("{field}.look_at.up"))?.unwrap_or(Vec3::Y);
+            Camera::try_look_at(position, target, up, c.fov_y_deg, c.width_px, c.height_px)
+        }
+        Some(pb::camera::Orientation::Rotation(q)) => {
+            let q = Quat::from_xyzw(q.x, q.y, q.z, q.w);
+            Camera::try_from_rotation(position, q, c.fov_y_deg, c.width_px, c.height_px)
+        }
+        None => {
+            return Err(EngineError::invalid(
+                format!("{field}.orientation"),
+                "set look_at or rotation",
+            ))
+        }
+    };
+    r.map_err(|e| camera_error(e, field))
+}
+
+/// Local joint transforms for a pose; unset means the rest pose.
+pub fn pose(scene: &Scene, p: Option<&pb::Pose>, field: &str) -> Result<Vec<Transform>> {
+    let ch = &scene.character;
+    let mut locals = scene.rest_pose();
+    let Some(p) = p else { return Ok(locals) };
+    match &p.source {
+        None => {}
+        Some(pb::pose::Source::Joints(jp)) => {
+            if jp.rotations.len() > MAX_JOINT_ROTATIONS {
+                return Err(EngineError::invalid(
+                    format!("{field}.joints.rotations"),
+                    format!(
+                        "at most {MAX_JOINT_ROTATIONS} entries, got {}",
+                        jp.rotations.len()
+                    ),
+                ));
+            }
+            for (k, jr) in jp.rotations.iter().enumerate() {
+                let f = format!("{field}.joints.rotations[{k}]");
+                name_field(&jr.joint, &format!("{f}.joint"))?;
+                let j = ch.skeleton.find(&jr.joint).ok_or_else(|| {
+                    EngineError::invalid(
+                        format!("{f}.joint"),
+                        format!("unknown joint '{}' in scene '{}'", jr.joint, scene.id),
+                    )
+                })?;
+                let q = jr
+                    .rotation
+                    .as_ref()
+                    .ok_or_else(|| EngineError::invalid(format!("{f}.rotation"), "is required"))?;
+                locals[j].rotation = quat(q, &format!("{f}.rotation"))?;
+            }
+            if let Some(t) = vec3(
+                jp.root_translation.as_ref(),
+                &format!("{field}.joints.root_translation"),
+            )? {
+                locals[ch.root_joint].translation = t;
+            }
+        }
+        Some(pb::pose::Source::Clip(ct)) => {
+            name_field(&ct.clip, &format!("{field}.clip.clip"))?;
+            let clip = ch.clip(&ct.clip).ok_or_else(|| {
+                let known: Vec<&str> = ch.clips.iter().map(|c| c.name.as_str()).collect();
+                EngineError::invalid(
+                    format!("{field}.clip.clip"),
+                    format!("unknown clip '{}' (known: {})", ct.clip, known.join(", ")),
+                )
+            })?;
+            if !ct.time_s.is_finite() {
+                return Err(EngineError::invalid(
+                    format!("{field}.clip.time_s"),
+                    "must be finite",
+                ));
+            }
+            clip.sample(clip.clip_time(ct.time_s, ct.r#loop), &mut locals);
+        }
+    }
+    Ok(locals)
+}
+
+pub fn feature_kind(kind: i32, field: &str) -> Result<FeatureKind> {
+    use pb::FeatureKind as K;
+    Ok(match K::try_from(kind) {
+        Ok(K::Coverage) => FeatureKind::Coverage,
+        Ok(K::HExtension) => FeatureKind::HExtension,
+        Ok(K::VExtension) => FeatureKind::VExtension,
+        Ok(K::MotionCoverage) => FeatureKind::MotionCoverage,
+        Ok(K::Visibility) => FeatureKind::Visibility,
+        Ok(K::CentroidX) => FeatureKind::CentroidX,
+        Ok(K::CentroidY) => FeatureKind::CentroidY,
+        Ok(K::Unspecified) => {
+            return Err(EngineError::invalid(
+                field,
+                "must be set (FEATURE_KIND_UNSPECIFIED)",
+            ))
+        }
+        Err(_) => {
+            return Err(EngineError::invalid(
+                field,
+                format!("unknown feature kind {kind}"),
+            ))
+        }
+    })
+}
+
+pub fn kind_label(kind: FeatureKind) -> &'static str {
+    match kind {
+        FeatureKind::Coverage => "coverage",
+        FeatureKind::HExtension => "h_extension",
+        FeatureKind::VExtension => "v_extension",
+        FeatureKind::MotionCoverage => "motion_coverage",
+        FeatureKind::Visibility => "visibility",
+        FeatureKind::CentroidX => "centroid_x",
+        FeatureKind::CentroidY => "centroid_y",
+    }
+}
+
+/// A part set; every tag must exist in the scene.
+pub fn part_mask(scene: &Scene, parts: &[String], field: &str) -> Result<PartMask> {
+    if parts.is_empty() {
+        return Err(EngineError::invalid(field, "must name at least one part"));
+    }
+    if parts.len() > MAX_PARTS_PER_FEATURE {
+        return Err(EngineError::invalid(
+            field,
+            format!("at most {MAX_PARTS_PER_FEATURE} parts, got {}", parts.len()),
+        ));
+    }
+    let mut mask = PartMask::default();
+    for (k, p) in parts.iter().enumerate() {
+        name_field(p, &format!("{field}[{k}]"))?;
+        let id = scene.part_id(p).ok_or_else(|| {
+            EngineError::invalid(
+                format!("{field}[{k}]"),
+                format!(
+                    "unknown part '{p}' in scene '{}' (known: {})",
+                    scene.id,
+                    scene.parts.join(", ")
+                ),
+            )
+        })?;
+        mask.insert(id);
+    }
+    Ok(mask)
+}
+
+/// A validated feature spec, with its resolved label.
+pub struct ResolvedFeature {
+    pub query: FeatureQuery,
+    pub name: String,
+    pub kind: i32,
+    pub parts: Vec<String>,
+}
+
+pub fn features(
+    scene: &Scene,
+    specs: &[pb::FeatureSpec],
+    field: &str,
+) -> Result<Vec<ResolvedFeature>> {
+    if specs.is_empty() {
+        return Err(EngineError::invalid(
+            field,
+            "must hold at least one feature spec",
+        ));
+    }
+    if specs.len() > MAX_FEATURES {
+        return Err(EngineError::invalid(
+            field,
+            format!("at most {MAX_FEATURES} feature specs, got {}", specs.len()),
+        ));
+    }
+    specs
+        .iter()
+        .enumerate()
+        .map(|(k, s)| {
+            let f = format!("{field}[{k}]");
+            let kind = feature_kind(s.kind, &format!("{f}.kind"))?;
+            let mask = part_mask(scene, &s.parts, &format!("{f}.parts"))?;
+            if crate::features::feature_for(kind).is_none() {
+                return Err(EngineError::Unimplemented(format!(
+                    "{f}.kind: {} is accepted by the contract but its estimator is not implemented yet (estimator issue)",
+                    kind_label(kind)
+                )));
+            }
+            name_field(&s.name, &format!("{f}.name"))?;
+            let name = if s.name.is_empty() { format!("{}:{}", kind_label(kind), s.parts.join("+")) } else { s.name.clone() };
+            Ok(ResolvedFeature { query: FeatureQuery { kind, mask }, name, kind: s.kind, parts: s.parts.clone() })
+        })
+        .collect()
+}
+
+pub fn scene_changes_unsupported(changes: Option<&pb::SceneChanges>, field: &str) -> Result<()> {
+    match changes {
+        Some(c) if *c != pb::SceneChanges::default() => Err(EngineError::Unimplemented(format!(
+            "{field}: per-request scene changes are not implemented yet (estimator issue)"
+        ))),
+        _ => Ok(()),
+    }
+}

@@ -1,0 +1,16 @@
+//! Ray tracing: camera rays, triangle BVHs, shading and the per-pixel sample buffer.
+//!
+//! Enters: a [`TriangleSet`] for the static environment (built once per scene) and one
+//! for the posed character (built per evaluation), lights, perception settings and a
+//! [`Camera`]. Leaves: a [`SampleBuffer`] holding, per pixel, the part id of the closest
+//! hit, its luminance and whether it passes the luminance threshold.
+
+mod camera;
+mod raster;
+mod triangles;
+
+pub use camera::{Camera, CameraError, MAX_RASTER_SIDE};
+pub use raster::{
+    trace_isolated, trace_samples, Light, LightKind, Perception, SampleBuffer, TraceStats,
+};
+pub use triangles::{PartId, PartMask, TriangleSet, PART_BACKGROUND, PART_ENVIRONMENT, PART_FIRST};

@@ -1,0 +1,238 @@
+//! Primary rays, shadow rays and the per-pixel sample buffer.
+use super::{Camera, PartId, PartMask, TriangleSet, PART_BACKGROUND};
+use glam::{Vec3, Vec3A};
+use rayon::prelude::*;
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum LightKind {
+    /// `E = I / d²`.
+    Point { position: Vec3 },
+    /// `E = I`; `direction` is the way the light travels.
+    Directional { direction: Vec3 },
+    /// A point light restricted to a cone (KHR_lights_punctual falloff).
+    Spot {
+        position: Vec3,
+        direction: Vec3,
+        inner_cone: f32,
+        outer_cone: f32,
+    },
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Light {
+    pub name: String,
+    pub kind: LightKind,
+    /// `I`, already multiplied by the Rec. 709 luminance of the light's colour.
+    pub intensity: f32,
+    /// Whether shadow rays decide `V_l`; otherwise `V_l = 1`.
+    pub casts_shadows: bool,
+}
+
+/// How luminance turns into "perceived" (DESIGN.md §2).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Perception {
+    pub lighting_enabled: bool,
+    pub ambient: f32,
+    /// A lit pixel is perceived when `L > tau` (strict).
+    pub tau: f32,
+}
+
+impl Default for Perception {
+    fn default() -> Self {
+        Perception {
+            lighting_enabled: false,
+            ambient: 0.0,
+            tau: 0.0,
+        }
+    }
+}
+
+/// What the observer sees, pixel by pixel (row-major, row 0 at the top).
+#[derive(Clone, Debug, Default)]
+pub struct SampleBuffer {
+    pub width: u32,
+    pub height: u32,
+    /// Part of the closest hit per pixel.
+    pub part: Vec<PartId>,
+    /// Luminance `L` of the closest hit (0 for background; only computed where shaded).
+    pub luminance: Vec<f32>,
+    /// Whether the hit passes the luminance rule (always true with lighting disabled).
+    pub lit: Vec<bool>,
+}
+
+impl SampleBuffer {
+    pub fn resize(&mut self, width: u32, height: u32) {
+        let n = width as usize * height as usize;
+        self.width = width;
+        self.height = height;
+        self.part.clear();
+        self.part.resize(n, PART_BACKGROUND);
+        self.luminance.clear();
+        self.luminance.resize(n, 0.0);
+        self.lit.clear();
+        self.lit.resize(n, false);
+    }
+
+    /// Whether pixel `k` is perceived for part set `mask`.
+    #[inline]
+    pub fn perceived(&self, k: usize, mask: &PartMask) -> bool {
+        self.lit[k] && mask.contains(self.part[k])
+    }
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+pub struct TraceStats {
+    pub primary_rays: u64,
+    pub shadow_rays: u64,
+}
+
+/// Offset of shadow-ray origins along the camera-facing normal, metres.
+const SHADOW_EPS: f32 = 1e-4;
+
+/// Traces every pixel of `camera` against the environment and the character and fills
+/// `out`. Shading runs for character hits, and for environment hits too when
+/// `shade_environment` is set (for luminance pictures; features never need it).
+#[allow(clippy::too_many_arguments)]
+pub fn trace_samples(
+    environment: &TriangleSet,
+    character: &TriangleSet,
+    lights: &[Light],
+    perception: &Perception,
+    camera: &Camera,
+    shade_environment: bool,
+    out: &mut SampleBuffer,
+) -> TraceStats {
+    out.resize(camera.width, camera.height);
+    let w = camera.width as usize;
+    let origin = Vec3A::from(camera.position);
+    let (primary, shadow) = out
+        .part
+        .par_chunks_mut(w)
+        .zip(out.luminance.par_chunks_mut(w))
+        .zip(out.lit.par_chunks_mut(w))
+        .enumerate()
+        .map(|(j, ((part_row, lum_row), lit_row))| {
+            let mut shadow = 0u64;
+            for i in 0..w {
+                let dir = camera.ray_direction(i as u32, j as u32);
+                let env = environment.closest_hit(origin, dir, f32::INFINITY);
+                let tmax = env.map_or(f32::INFINITY, |h| h.0);
+                let chr = character.closest_hit(origin, dir, tmax);
+                let (set, t, tri) = match (chr, env) {
+                    (Some((t, k)), _) => (character, t, k),
+                    (None, Some((t, k))) => (environment, t, k),
+                    (None, None) => continue,
+                };
+                part_row[i] = set.part[tri];
+                let is_character = std::ptr::eq(set, character);
+                if !perception.lighting_enabled {
+                    lit_row[i] = true;
+                    lum_row[i] = set.albedo[tri];
+                    continue;
+                }
+                if !is_character && !shade_environment {
+                    continue;
+                }
+                let mut n = set.normal(tri);
+                if n.dot(dir) > 0.0 {
+                    n = -n;
+                }
+                let p = origin + dir * t;
+                let (l, s) = shade(environment, character, lights, perception.ambient, p, n);
+                shadow += s;
+                let lum = set.albedo[tri] * l;
+                lum_row[i] = lum;
+                lit_row[i] = lum > perception.tau;
+            }
+            (w as u64, shadow)
+        })
+        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    TraceStats {
+        primary_rays: primary,
+        shadow_rays: shadow,
+    }
+}
+
+/// `ambient + Σ max(0, n·l)·V_l·E_l` at `p` with camera-facing normal `n`, and the
+/// number of shadow rays cast.
+fn shade(
+    environment: &TriangleSet,
+    character: &TriangleSet,
+    lights: &[Light],
+    ambient: f32,
+    p: Vec3A,
+    n: Vec3A,
+) -> (f32, u64) {
+    let mut sum = ambient;
+    let mut rays = 0;
+    let origin = p + n * SHADOW_EPS;
+    for light in lights {
+        let (l, dist, e) = match light.kind {
+            LightKind::Point { position } => {
+                let d = Vec3A::from(position) - p;
+                let dist = d.length();
+                (d / dist, dist, light.intensity / (dist * dist))
+            }
+            LightKind::Directional { direction } => (
+                -Vec3A::from(direction).normalize(),
+                f32::INFINITY,
+                light.intensity,
+            ),
+            LightKind::Spot {
+                position,
+                direction,
+                inner_cone,
+                outer_cone,
+            } => {
+                let d = Vec3A::from(position) - p;
+                let dist = d.length();
+                let l = d / dist;
+                let cd = (-l).dot(Vec3A::from(direction).normalize());
+                let scale = 1.0 / (inner_cone.cos() - outer_cone.cos()).max(1e-3);
+                let att = (cd * scale - outer_cone.cos() * scale).clamp(0.0, 1.0);
+                (l, dist, light.intensity / (dist * dist) * att * att)
+            }
+        };
+        if dist.is_nan() || dist <= 0.0 || !e.is_finite() {
+            continue;
+        }
+        let ndl = n.dot(l);
+        if ndl <= 0.0 || e <= 0.0 {
+            continue;
+        }
+        if light.casts_shadows {
+            rays += 1;
+            let tmax = if dist.is_finite() {
+                dist * (1.0 - 1e-4)
+            } else {
+                f32::INFINITY
+            };
+            if environment.occluded(origin, l, tmax) || character.occluded(origin, l, tmax) {
+                continue;
+            }
+        }
+        sum += ndl * e;
+    }
+    (sum, rays)
+}
+
+/// Pixels of the part set `mask` with every other geometry removed and lighting
+/// ignored: `out[k]` is set where pixel k's ray meets a triangle of the set.
+pub fn trace_isolated(
+    character: &TriangleSet,
+    mask: &PartMask,
+    camera: &Camera,
+    out: &mut Vec<bool>,
+) -> u64 {
+    let w = camera.width as usize;
+    out.clear();
+    out.resize(camera.pixel_count(), false);
+    let origin = Vec3A::from(camera.position);
+    out.par_chunks_mut(w).enumerate().for_each(|(j, row)| {
+        for (i, px) in row.iter_mut().enumerate() {
+            let dir = camera.ray_direction(i as u32, j as u32);
+            *px = character.closest_hit_in(origin, dir, mask).is_some();
+        }
+    });
+    (w * camera.height as usize) as u64
+}

@@ -1,0 +1,592 @@
+//! End to end: the real server binary on a loopback port, driven through
+//! `viswarp-client`.
+use glam::{DVec3, Vec3};
+use tonic::Code;
+use viswarp_client::{camera_look_at, clip_pose, feature, pb, Client, ServingStatus};
+use viswarp_e2e::ServerProcess;
+
+const CAM_POS: [f32; 3] = [0.0, 1.5, 3.2];
+const CAM_TARGET: [f32; 3] = [0.0, 1.25, 0.0];
+const FOV: f32 = 50.0;
+const SIDE: u32 = 128;
+
+fn rt() -> tokio::runtime::Runtime {
+    tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()
+        .unwrap()
+}
+
+fn estimate_req(
+    scene: &str,
+    parts: &[&str],
+    kinds: &[pb::FeatureKind],
+) -> pb::EstimateFeaturesRequest {
+    pb::EstimateFeaturesRequest {
+        scene_id: scene.into(),
+        pose: Some(clip_pose("wave_right", 0.5, true)),
+        camera: Some(camera_look_at(CAM_POS, CAM_TARGET, FOV, SIDE, SIDE)),
+        features: kinds.iter().map(|&k| feature(k, parts)).collect(),
+        ..Default::default()
+    }
+}
+
+/// White pixels of the PERCEIVED_MASK layer of a Render of the same inputs.
+async fn rendered_mask_count(client: &Client, scene: &str, parts: &[&str]) -> u64 {
+    let r = client
+        .render(pb::RenderRequest {
+            scene_id: scene.into(),
+            pose: Some(clip_pose("wave_right", 0.5, true)),
+            camera: Some(camera_look_at(CAM_POS, CAM_TARGET, FOV, SIDE, SIDE)),
+            parts: parts.iter().map(|p| p.to_string()).collect(),
+            layers: vec![pb::RenderLayer::PerceivedMask as i32],
+            ..Default::default()
+        })
+        .await
+        .expect("render");
+    let png = &r.images[0].png;
+    let decoder = png::Decoder::new(std::io::Cursor::new(png));
+    let mut reader = decoder.read_info().unwrap();
+    let mut buf = vec![0; reader.output_buffer_size().unwrap()];
+    let info = reader.next_frame(&mut buf).unwrap();
+    assert_eq!((info.width, info.height), (SIDE, SIDE));
+    assert_eq!(info.color_type, png::ColorType::Grayscale);
+    buf[..info.buffer_size()]
+        .iter()
+        .filter(|&&v| v == 255)
+        .count() as u64
+}
+
+/// An independent reference: brute-force f64 Möller–Trumbore over every triangle
+/// (no BVH), counting pixels whose closest hit belongs to `part`.
+fn brute_force_count(scene_id: &str, part: &str) -> u64 {
+    use viswarp_server::scene::library::AssetLibrary;
+    let (_lib, scenes) = AssetLibrary::with_builtins().unwrap();
+    let scene = scenes.iter().find(|s| s.id == scene_id).unwrap();
+    // With τ = 0 and ambient > 0 every hit with positive albedo is perceived, so the
+    // perceived mask is the visibility mask.
+    assert!(scene.perception.tau == 0.0 && scene.perception.ambient > 0.0);
+    let mut locals = scene.rest_pose();
+    let clip = scene.character.clip("wave_right").unwrap();
+    clip.sample(0.5, &mut locals);
+    let posed = scene.pose_character(&locals);
+    let pid = scene.part_id(part).unwrap();
+    let tris: Vec<([DVec3; 3], bool)> = posed
+        .tris
+        .iter()
+        .zip(&posed.part)
+        .map(|(t, &p)| {
+            (
+                [t.v0, t.v1, t.v2].map(|v| Vec3::from(v).as_dvec3()),
+                p == pid && posed.albedo[0] > 0.0,
+            )
+        })
+        .chain(
+            scene
+                .environment
+                .tris
+                .iter()
+                .map(|t| ([t.v0, t.v1, t.v2].map(|v| Vec3::from(v).as_dvec3()), false)),
+        )
+        .collect();
+    let p = Vec3::from(CAM_POS).as_dvec3();
+    let f = (Vec3::from(CAM_TARGET).as_dvec3() - p).normalize();
+    let r = f.cross(DVec3::Y).normalize();
+    let u = r.cross(f);
+    let th = (FOV as f64).to_radians().mul_add(0.5, 0.0).tan();
+    let mut count = 0;
+    for j in 0..SIDE {
+        for i in 0..SIDE {
+            let x = ((i as f64 + 0.5) / SIDE as f64 * 2.0 - 1.0) * th;
+            let y = (1.0 - (j as f64 + 0.5) / SIDE as f64 * 2.0) * th;
+            let d = (f + x * r + y * u).normalize();
+            let mut best = (f64::INFINITY, false);
+            for (v, is_part) in &tris {
+                let e1 = v[1] - v[0];
+                let e2 = v[2] - v[0];
+                let pv = d.cross(e2);
+                let det = e1.dot(pv);
+                if det.abs() < 1e-14 {
+                    continue;
+                }
+                let tv = p - v[0];
+                let a = tv.dot(pv) / det;
+                let qv = tv.cross(e1);
+                let b = d.dot(qv) / det;
+                if a < 0.0 || b < 0.0 || a + b > 1.0 {
+                    continue;
+                }
+                let t = e2.dot(qv) / det;
+                if t > 0.0 && t < best.0 {
+                    best = (t, *is_part);
+                }
+            }
+            count += best.1 as u64;
+        }
+    }
+    count
+}
+
+#[test]
+fn health_and_reflection_answer() {
+    let server = ServerProcess::start().unwrap();
+    rt().block_on(async {
+        let client = server.client().await.unwrap();
+        assert_eq!(client.health("").await.unwrap(), ServingStatus::Serving);
+        for s in viswarp_server::service::SERVICE_NAMES {
+            assert_eq!(
+                client.health(s).await.unwrap(),
+                ServingStatus::Serving,
+                "{s}"
+            );
+        }
+
+        use tokio_stream::StreamExt;
+        // v1
+        {
+            use tonic_reflection::pb::v1::{
+                server_reflection_client::ServerReflectionClient,
+                server_reflection_request::MessageRequest,
+                server_reflection_response::MessageResponse, ServerReflectionRequest,
+            };
+            let mut rc = ServerReflectionClient::new(client.channel());
+            let req = ServerReflectionRequest {
+                host: String::new(),
+                message_request: Some(MessageRequest::ListServices(String::new())),
+            };
+            let mut stream = rc
+                .server_reflection_info(tokio_stream::iter([req]))
+                .await
+                .unwrap()
+                .into_inner();
+            let resp = stream.next().await.unwrap().unwrap();
+            let Some(MessageResponse::ListServicesResponse(list)) = resp.message_response else {
+                panic!("{resp:?}")
+            };
+            let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
+            println!("reflection v1: {names:?}");
+            for s in viswarp_server::service::SERVICE_NAMES {
+                assert!(names.iter().any(|n| n == s), "{s} missing from {names:?}");
+            }
+            assert!(names.iter().any(|n| n == "grpc.health.v1.Health"));
+        }
+        // v1alpha (Python's reflection client and older grpcurl)
+        {
+            use tonic_reflection::pb::v1alpha::{
+                server_reflection_client::ServerReflectionClient,
+                server_reflection_request::MessageRequest,
+                server_reflection_response::MessageResponse, ServerReflectionRequest,
+            };
+            let mut rc = ServerReflectionClient::new(client.channel());
+            let req = ServerReflectionRequest {
+                host: String::new(),
+                message_request: Some(MessageRequest::ListServices(String::new())),
+            };
+            let mut stream = rc
+                .server_reflection_info(tokio_stream::iter([req]))
+                .await
+                .unwrap()
+                .into_inner();
+            let resp = stream.next().await.unwrap().unwrap();
+            let Some(MessageResponse::ListServicesResponse(list)) = resp.message_response else {
+                panic!("{resp:?}")
+            };
+            let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
+            for s in viswarp_server::service::SERVICE_NAMES {
+                assert!(
+                    names.iter().any(|n| n == s),
+                    "v1alpha: {s} missing from {names:?}"
+                );
+            }
+        }
+    });
+}
+
+#[test]
+fn builtins_are_listed_with_parts_and_clips() {
+    let server = ServerProcess::start().unwrap();
+    rt().block_on(async {
+        let client = server.client().await.unwrap();
+        let b = client.list_builtins().await.unwrap();
+        let ids: Vec<&str> = b
+            .scenes
+            .iter()
+            .map(|s| s.scene.as_ref().unwrap().id.as_str())
+            .collect();
+        assert_eq!(
+            ids,
+            [
+                "open_room",
+                "pillar",
+                "fence",
+                "dim_room",
+                "office",
+                "show_tablet"
+            ]
+        );
+        for s in &b.scenes {
+            for p in [
+                "head",
+                "torso",
+                "upper_arm_l",
+                "upper_arm_r",
+                "forearm_l",
+                "forearm_r",
+                "hand_l",
+                "hand_r",
+                "leg_l",
+                "leg_r",
+            ] {
+                assert!(s.parts.iter().any(|x| x == p), "part {p} in {:?}", s.parts);
+            }
+            let clips: Vec<&str> = s.clips.iter().map(|c| c.name.as_str()).collect();
+            for c in ["wave_right", "wave_both", "talk", "show_object", "crouch"] {
+                assert!(clips.contains(&c), "clip {c} in {clips:?}");
+            }
+            let t = s.triangles.unwrap();
+            assert!(
+                (10_000..=30_000).contains(&t.character),
+                "character triangles {}",
+                t.character
+            );
+            assert!(t.environment > 0);
+        }
+        assert!(
+            b.scenes[5].parts.iter().any(|p| p == "tablet"),
+            "show_tablet carries the tablet prop"
+        );
+        assert!(
+            !b.scenes[0].parts.iter().any(|p| p == "tablet"),
+            "open_room has no prop"
+        );
+        assert!(b
+            .assets
+            .iter()
+            .any(|a| a.id == "builtin:character.glb" && a.joints.len() >= 20));
+    });
+}
+
+#[test]
+fn pillar_hides_the_right_hand_by_the_rendered_pixel_count() {
+    let server = ServerProcess::start().unwrap();
+    let n = (SIDE * SIDE) as f64;
+    let (open, pillar, open_png, pillar_png) = rt().block_on(async {
+        let client = server.client().await.unwrap();
+        let kinds = [pb::FeatureKind::Coverage, pb::FeatureKind::Visibility];
+        let open = client
+            .estimate_features(estimate_req("open_room", &["hand_r"], &kinds))
+            .await
+            .unwrap();
+        let pillar = client
+            .estimate_features(estimate_req("pillar", &["hand_r"], &kinds))
+            .await
+            .unwrap();
+        let open_png = rendered_mask_count(&client, "open_room", &["hand_r"]).await;
+        let pillar_png = rendered_mask_count(&client, "pillar", &["hand_r"]).await;
+        (open, pillar, open_png, pillar_png)
+    });
+    let (co, cp) = (open.values[0].value, pillar.values[0].value);
+    let (vo, vp) = (open.values[1].value, pillar.values[1].value);
+    println!(
+        "hand_r coverage: open room {co:.6} ({} px), pillar {cp:.6} ({} px)",
+        open.values[0].perceived_pixels, pillar.values[0].perceived_pixels
+    );
+    println!("hand_r visibility: open room {vo:.4}, pillar {vp:.4}; rendered masks {open_png} / {pillar_png} px");
+    assert_eq!(open.values[0].name, "coverage:hand_r");
+    // The drop in coverage is exactly the drop in the rendered mask's pixel count.
+    assert_eq!(
+        ((co - cp) * n).round() as i64,
+        open_png as i64 - pillar_png as i64
+    );
+    assert_eq!((co * n).round() as u64, open_png);
+    assert_eq!((cp * n).round() as u64, pillar_png);
+    // The pillar hides a real part of the hand but not all of it.
+    assert!(
+        open_png >= 25,
+        "hand visible in the open room: {open_png} px"
+    );
+    assert!(
+        pillar_png < open_png * 4 / 5 && pillar_png > 0,
+        "pillar covers part of the hand: {pillar_png}/{open_png}"
+    );
+    // Same hand, same pose: its unoccluded area is the same in both scenes.
+    assert_eq!(
+        open.values[1].unoccluded_pixels,
+        pillar.values[1].unoccluded_pixels
+    );
+    // In the open room only the character's own arm can hide a sliver of the hand.
+    assert!(vo >= 0.9, "the open room leaves the hand visible: {vo}");
+    assert!(
+        vp < 0.8 * vo,
+        "the pillar lowers the hand's visibility: {vp} vs {vo}"
+    );
+    assert!((vp - pillar_png as f64 / pillar.values[1].unoccluded_pixels as f64).abs() < 1e-12);
+
+    // And an independent brute-force tracer agrees but for silhouette ties.
+    let bf_open = brute_force_count("open_room", "hand_r");
+    let bf_pillar = brute_force_count("pillar", "hand_r");
+    println!("brute force: open room {bf_open} px, pillar {bf_pillar} px");
+    assert!(
+        bf_open.abs_diff(open_png) <= 2,
+        "open room: brute force {bf_open} vs {open_png}"
+    );
+    assert!(
+        bf_pillar.abs_diff(pillar_png) <= 2,
+        "pillar: brute force {bf_pillar} vs {pillar_png}"
+    );
+}
+
+/// Sends `req`, expects `code` with a message naming `field`.
+async fn expect_error(
+    client: &Client,
+    what: &str,
+    req: pb::EstimateFeaturesRequest,
+    code: Code,
+    field: &str,
+) {
+    let err = client.estimate_features(req).await.expect_err(what);
+    let status = match &err {
+        viswarp_client::ClientError::Status(s) => s,
+        other => panic!("{what}: not a status: {other}"),
+    };
+    println!("{what}: {:?} {}", status.code(), status.message());
+    assert_eq!(status.code(), code, "{what}: {}", status.message());
+    assert!(
+        status.message().contains(field),
+        "{what}: message {:?} must name {field}",
+        status.message()
+    );
+}
+
+#[test]
+fn bad_input_gets_a_clear_status_and_never_kills_the_server() {
+    let mut server = ServerProcess::start().unwrap();
+    rt().block_on(async {
+        let client = server.client().await.unwrap();
+        let ok = || estimate_req("open_room", &["hand_r"], &[pb::FeatureKind::Coverage]);
+        let with_cam = |f: &dyn Fn(&mut pb::Camera)| {
+            let mut r = ok();
+            f(r.camera.as_mut().unwrap());
+            r
+        };
+        let cases: Vec<(&str, pb::EstimateFeaturesRequest, Code, &str)> = vec![
+            (
+                "NaN position",
+                with_cam(&|c| c.position.as_mut().unwrap().x = f32::NAN),
+                Code::InvalidArgument,
+                "camera.position",
+            ),
+            (
+                "inf position",
+                with_cam(&|c| c.position.as_mut().unwrap().z = f32::INFINITY),
+                Code::InvalidArgument,
+                "camera.position",
+            ),
+            (
+                "NaN target",
+                with_cam(&|c| {
+                    if let Some(pb::camera::Orientation::LookAt(l)) = &mut c.orientation {
+                        l.target.as_mut().unwrap().y = f32::NAN
+                    }
+                }),
+                Code::InvalidArgument,
+                "camera.look_at.target",
+            ),
+            (
+                "inf fov",
+                with_cam(&|c| c.fov_y_deg = f32::INFINITY),
+                Code::InvalidArgument,
+                "camera.fov_y_deg",
+            ),
+            (
+                "NaN fov",
+                with_cam(&|c| c.fov_y_deg = f32::NAN),
+                Code::InvalidArgument,
+                "camera.fov_y_deg",
+            ),
+            (
+                "zero fov",
+                with_cam(&|c| c.fov_y_deg = 0.0),
+                Code::InvalidArgument,
+                "camera.fov_y_deg",
+            ),
+            (
+                "NaN rotation",
+                with_cam(&|c| {
+                    c.orientation = Some(pb::camera::Orientation::Rotation(pb::Quat {
+                        x: f32::NAN,
+                        y: 0.0,
+                        z: 0.0,
+                        w: 1.0,
+                    }))
+                }),
+                Code::InvalidArgument,
+                "camera.rotation",
+            ),
+            (
+                "no orientation",
+                with_cam(&|c| c.orientation = None),
+                Code::InvalidArgument,
+                "camera.orientation",
+            ),
+            (
+                "zero-size raster",
+                with_cam(&|c| {
+                    c.width_px = 0;
+                    c.height_px = 0
+                }),
+                Code::InvalidArgument,
+                "camera.width_px",
+            ),
+            (
+                "zero height",
+                with_cam(&|c| c.height_px = 0),
+                Code::InvalidArgument,
+                "camera.height_px",
+            ),
+            (
+                "huge raster",
+                with_cam(&|c| c.width_px = 100_000),
+                Code::InvalidArgument,
+                "camera.width_px",
+            ),
+            (
+                "unknown scene",
+                pb::EstimateFeaturesRequest {
+                    scene_id: "atlantis".into(),
+                    ..ok()
+                },
+                Code::NotFound,
+                "scene_id",
+            ),
+            (
+                "empty scene id",
+                pb::EstimateFeaturesRequest {
+                    scene_id: String::new(),
+                    ..ok()
+                },
+                Code::InvalidArgument,
+                "scene_id",
+            ),
+            (
+                "unknown part",
+                estimate_req("open_room", &["tentacle"], &[pb::FeatureKind::Coverage]),
+                Code::InvalidArgument,
+                "features[0].parts[0]",
+            ),
+            (
+                "empty part set",
+                estimate_req("open_room", &[], &[pb::FeatureKind::Coverage]),
+                Code::InvalidArgument,
+                "features[0].parts",
+            ),
+            (
+                "no features",
+                pb::EstimateFeaturesRequest {
+                    features: vec![],
+                    ..ok()
+                },
+                Code::InvalidArgument,
+                "features",
+            ),
+            (
+                "unspecified kind",
+                estimate_req("open_room", &["head"], &[pb::FeatureKind::Unspecified]),
+                Code::InvalidArgument,
+                "features[0].kind",
+            ),
+            (
+                "unknown clip",
+                pb::EstimateFeaturesRequest {
+                    pose: Some(clip_pose("moonwalk", 0.0, false)),
+                    ..ok()
+                },
+                Code::InvalidArgument,
+                "pose.clip.clip",
+            ),
+            (
+                "NaN clip time",
+                pb::EstimateFeaturesRequest {
+                    pose: Some(clip_pose("wave_right", f32::NAN, false)),
+                    ..ok()
+                },
+                Code::InvalidArgument,
+                "pose.clip.time_s",
+            ),
+            (
+                "NaN joint rotation",
+                pb::EstimateFeaturesRequest {
+                    pose: Some(pb::Pose {
+                        source: Some(pb::pose::Source::Joints(pb::JointPose {
+                            rotations: vec![pb::JointRotation {
+                                joint: "head".into(),
+                                rotation: Some(pb::Quat {
+                                    x: 0.0,
+                                    y: f32::NAN,
+                                    z: 0.0,
+                                    w: 1.0,
+                                }),
+                            }],
+                            root_translation: None,
+                        })),
+                    }),
+                    ..ok()
+                },
+                Code::InvalidArgument,
+                "pose.joints.rotations[0].rotation",
+            ),
+            (
+                "unknown joint",
+                pb::EstimateFeaturesRequest {
+                    pose: Some(pb::Pose {
+                        source: Some(pb::pose::Source::Joints(pb::JointPose {
+                            rotations: vec![pb::JointRotation {
+                                joint: "tail".into(),
+                                rotation: Some(pb::Quat {
+                                    x: 0.0,
+                                    y: 0.0,
+                                    z: 0.0,
+                                    w: 1.0,
+                                }),
+                            }],
+                            root_translation: None,
+                        })),
+                    }),
+                    ..ok()
+                },
+                Code::InvalidArgument,
+                "pose.joints.rotations[0].joint",
+            ),
+            (
+                "motion coverage before its issue",
+                estimate_req("open_room", &["head"], &[pb::FeatureKind::MotionCoverage]),
+                Code::Unimplemented,
+                "motion_coverage",
+            ),
+        ];
+        for (what, req, code, field) in cases {
+            expect_error(&client, what, req, code, field).await;
+        }
+        // Still serving, and a good request still works.
+        assert_eq!(client.health("").await.unwrap(), ServingStatus::Serving);
+        let r = client.estimate_features(ok()).await.unwrap();
+        assert!(r.values[0].value > 0.0);
+
+        // RPCs of later issues say so.
+        let err = client
+            .warp_step(pb::WarpStepRequest::default())
+            .await
+            .unwrap_err();
+        assert_eq!(err.code(), Some(Code::Unimplemented));
+        let mut scenes = client.scenes();
+        let err = scenes
+            .delete_scene(pb::DeleteSceneRequest {
+                scene_id: "x".into(),
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(err.code(), Code::Unimplemented);
+        assert!(err.message().contains("not implemented yet"));
+    });
+    assert!(server.is_running(), "the server survived every bad request");
+}
