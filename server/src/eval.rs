@@ -19,7 +19,10 @@ pub struct FeatureQuery {
 
 #[derive(Clone, Copy, Debug, Default)]
 pub struct StageTimes {
-    pub pose_skin_bvh_ms: f64,
+    /// Forward kinematics.
+    pub pose_ms: f64,
+    pub skin_ms: f64,
+    pub bvh_ms: f64,
     pub trace_ms: f64,
     pub features_ms: f64,
     pub total_ms: f64,
@@ -45,8 +48,7 @@ pub fn evaluate(
     queries: &[FeatureQuery],
 ) -> Evaluation {
     let t0 = Instant::now();
-    let character = scene.pose_character(locals);
-    let pose_ms = ms(t0);
+    let (character, pose) = scene.pose_character_timed(locals);
 
     let t1 = Instant::now();
     let mut samples = SampleBuffer::default();
@@ -92,7 +94,9 @@ pub fn evaluate(
         samples,
         stats,
         times: StageTimes {
-            pose_skin_bvh_ms: pose_ms,
+            pose_ms: pose.fk_ms,
+            skin_ms: pose.skin_ms,
+            bvh_ms: pose.bvh_ms,
             trace_ms,
             features_ms,
             total_ms: ms(t0),

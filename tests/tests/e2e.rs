@@ -127,6 +127,36 @@ fn brute_force_count(scene_id: &str, part: &str) -> u64 {
     count
 }
 
+/// The service names a reflection `ListServices` call returns, for one protocol version.
+macro_rules! reflection_list {
+    ($version:ident, $client:expr) => {{
+        use tokio_stream::StreamExt;
+        use tonic_reflection::pb::$version::{
+            server_reflection_client::ServerReflectionClient,
+            server_reflection_request::MessageRequest, server_reflection_response::MessageResponse,
+            ServerReflectionRequest,
+        };
+        let mut rc = ServerReflectionClient::new($client.channel());
+        let req = ServerReflectionRequest {
+            host: String::new(),
+            message_request: Some(MessageRequest::ListServices(String::new())),
+        };
+        let mut stream = rc
+            .server_reflection_info(tokio_stream::iter([req]))
+            .await
+            .unwrap()
+            .into_inner();
+        let resp = stream.next().await.unwrap().unwrap();
+        let Some(MessageResponse::ListServicesResponse(list)) = resp.message_response else {
+            panic!("{resp:?}")
+        };
+        list.service
+            .into_iter()
+            .map(|s| s.name)
+            .collect::<Vec<String>>()
+    }};
+}
+
 #[test]
 fn health_and_reflection_answer() {
     let server = ServerProcess::start().unwrap();
@@ -141,61 +171,19 @@ fn health_and_reflection_answer() {
             );
         }
 
-        use tokio_stream::StreamExt;
-        // v1
-        {
-            use tonic_reflection::pb::v1::{
-                server_reflection_client::ServerReflectionClient,
-                server_reflection_request::MessageRequest,
-                server_reflection_response::MessageResponse, ServerReflectionRequest,
-            };
-            let mut rc = ServerReflectionClient::new(client.channel());
-            let req = ServerReflectionRequest {
-                host: String::new(),
-                message_request: Some(MessageRequest::ListServices(String::new())),
-            };
-            let mut stream = rc
-                .server_reflection_info(tokio_stream::iter([req]))
-                .await
-                .unwrap()
-                .into_inner();
-            let resp = stream.next().await.unwrap().unwrap();
-            let Some(MessageResponse::ListServicesResponse(list)) = resp.message_response else {
-                panic!("{resp:?}")
-            };
-            let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
-            println!("reflection v1: {names:?}");
-            for s in viswarp_server::service::SERVICE_NAMES {
-                assert!(names.iter().any(|n| n == s), "{s} missing from {names:?}");
-            }
-            assert!(names.iter().any(|n| n == "grpc.health.v1.Health"));
-        }
-        // v1alpha (Python's reflection client and older grpcurl)
-        {
-            use tonic_reflection::pb::v1alpha::{
-                server_reflection_client::ServerReflectionClient,
-                server_reflection_request::MessageRequest,
-                server_reflection_response::MessageResponse, ServerReflectionRequest,
-            };
-            let mut rc = ServerReflectionClient::new(client.channel());
-            let req = ServerReflectionRequest {
-                host: String::new(),
-                message_request: Some(MessageRequest::ListServices(String::new())),
-            };
-            let mut stream = rc
-                .server_reflection_info(tokio_stream::iter([req]))
-                .await
-                .unwrap()
-                .into_inner();
-            let resp = stream.next().await.unwrap().unwrap();
-            let Some(MessageResponse::ListServicesResponse(list)) = resp.message_response else {
-                panic!("{resp:?}")
-            };
-            let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
-            for s in viswarp_server::service::SERVICE_NAMES {
+        for (version, names) in [
+            ("v1", reflection_list!(v1, client)),
+            // Python's reflection client and older grpcurl speak only v1alpha.
+            ("v1alpha", reflection_list!(v1alpha, client)),
+        ] {
+            println!("reflection {version}: {names:?}");
+            for s in viswarp_server::service::SERVICE_NAMES
+                .into_iter()
+                .chain(["grpc.health.v1.Health"])
+            {
                 assert!(
                     names.iter().any(|n| n == s),
-                    "v1alpha: {s} missing from {names:?}"
+                    "{version}: {s} missing from {names:?}"
                 );
             }
         }

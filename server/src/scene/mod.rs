@@ -13,4 +13,4 @@ mod model;
 pub use descriptor::{
     CameraDescriptor, LightingDescriptor, PropDescriptor, SceneDescriptor, TransformDescriptor,
 };
-pub use model::{CharacterMesh, CharacterModel, MeshBind, Prop, Scene, StaticModel};
+pub use model::{CharacterMesh, CharacterModel, MeshBind, PoseTimes, Prop, Scene, StaticModel};

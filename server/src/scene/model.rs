@@ -9,6 +9,20 @@ use crate::trace::{
 use glam::{Mat4, Quat, Vec3, Vec3A};
 use obvhs::triangle::Triangle;
 use std::sync::Arc;
+use std::time::Instant;
+
+fn ms(since: Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}
+
+/// Milliseconds spent in each stage of posing the character.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PoseTimes {
+    pub fk_ms: f64,
+    /// Skinning and rigid-mesh / prop transforms.
+    pub skin_ms: f64,
+    pub bvh_ms: f64,
+}
 
 /// How a character mesh follows the skeleton.
 #[derive(Clone, Debug)]
@@ -326,11 +340,19 @@ impl Scene {
     }
 
     /// Forward kinematics, skinning and the character BVH for one pose: the dynamic
-    /// half of an evaluation. `model` is scratch for joint matrices.
+    /// half of an evaluation.
     pub fn pose_character(&self, locals: &[Transform]) -> TriangleSet {
+        self.pose_character_timed(locals).0
+    }
+
+    /// [`Scene::pose_character`] with the time of each stage.
+    pub fn pose_character_timed(&self, locals: &[Transform]) -> (TriangleSet, PoseTimes) {
+        let t0 = Instant::now();
         let skel = &self.character.skeleton;
         let mut model = vec![Mat4::IDENTITY; skel.len()];
         local_to_model(skel, self.character_root, locals, 0, &mut model);
+        let fk_ms = ms(t0);
+        let t1 = Instant::now();
         let skin: Vec<Mat4> = model
             .iter()
             .zip(&self.character.inverse_bind)
@@ -368,6 +390,16 @@ impl Scene {
             part.extend(std::iter::repeat_n(pid, prop.model.triangles.len()));
             albedo.extend(prop.model.albedo.iter().copied());
         }
-        TriangleSet::build(tris, part, albedo)
+        let skin_ms = ms(t1);
+        let t2 = Instant::now();
+        let set = TriangleSet::build(tris, part, albedo);
+        (
+            set,
+            PoseTimes {
+                fk_ms,
+                skin_ms,
+                bvh_ms: ms(t2),
+            },
+        )
     }
 }

@@ -1,5 +1,5 @@
 //! AssetService: list and get (chunked upload and delete arrive with the import issue).
-use super::info::asset_info;
+use super::info::{asset_info, asset_infos};
 use super::state::State;
 use super::status::unimplemented;
 use crate::error::EngineError;
@@ -26,16 +26,9 @@ impl AssetService for Assets {
         request: Request<pb::ListAssetsRequest>,
     ) -> Result<Response<pb::ListAssetsResponse>, Status> {
         let want = request.get_ref().format;
-        let assets = self
-            .state
-            .assets
-            .read()
-            .expect("asset lock")
-            .assets
-            .iter()
-            .map(|a| asset_info(a))
-            .filter(|a| want == 0 || a.format == want)
-            .collect();
+        let assets = asset_infos(&self.state, |a| {
+            want == 0 || super::info::format_code(a.format) == want
+        });
         Ok(Response::new(pb::ListAssetsResponse {
             assets,
             next_page_token: String::new(),

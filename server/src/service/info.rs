@@ -1,5 +1,5 @@
 //! Engine data → the descriptive proto messages (SceneInfo, AssetInfo).
-use super::state::SceneEntry;
+use super::state::{SceneEntry, State};
 use crate::rig::Transform;
 use crate::scene::library::{AssetFormat, AssetRecord};
 use crate::scene::CharacterModel;
@@ -166,12 +166,17 @@ pub fn scene_info(e: &SceneEntry) -> pb::SceneInfo {
     }
 }
 
-pub fn asset_info(a: &AssetRecord) -> pb::AssetInfo {
-    let format = match a.format {
+/// The proto enum value of an asset format.
+pub fn format_code(f: AssetFormat) -> i32 {
+    (match f {
         AssetFormat::Glb => pb::AssetFormat::Glb,
         AssetFormat::Gltf => pb::AssetFormat::Gltf,
         AssetFormat::Bvh => pb::AssetFormat::Bvh,
-    };
+    }) as i32
+}
+
+pub fn asset_info(a: &AssetRecord) -> pb::AssetInfo {
+    let format = format_code(a.format);
     let (joints, parts, clips, skinned) = match &a.character {
         Some(ch) => {
             let skinned = ch
@@ -187,7 +192,7 @@ pub fn asset_info(a: &AssetRecord) -> pb::AssetInfo {
     pb::AssetInfo {
         id: a.id.clone(),
         name: a.name.clone(),
-        format: format as i32,
+        format,
         size_bytes: a.size_bytes,
         joints,
         parts,
@@ -199,4 +204,24 @@ pub fn asset_info(a: &AssetRecord) -> pb::AssetInfo {
         sha256: a.sha256.clone(),
         ..Default::default()
     }
+}
+
+/// SceneInfo of every stored scene that `keep` accepts, in store order.
+pub fn scene_infos(state: &State, keep: impl Fn(&SceneEntry) -> bool) -> Vec<pb::SceneInfo> {
+    let scenes = state.scenes.read().expect("scene lock");
+    scenes
+        .iter()
+        .filter(|e| keep(e))
+        .map(|e| scene_info(e))
+        .collect()
+}
+
+/// AssetInfo of every stored asset that `keep` accepts, in store order.
+pub fn asset_infos(state: &State, keep: impl Fn(&AssetRecord) -> bool) -> Vec<pb::AssetInfo> {
+    let lib = state.assets.read().expect("asset lock");
+    lib.assets
+        .iter()
+        .filter(|a| keep(a))
+        .map(|a| asset_info(a))
+        .collect()
 }

@@ -1,6 +1,6 @@
 //! SceneService: list, get and the built-ins (create / update / delete arrive with the
 //! estimator issue).
-use super::info::{asset_info, scene_info};
+use super::info::{asset_infos, scene_info, scene_infos};
 use super::state::State;
 use super::status::unimplemented;
 use std::sync::Arc;
@@ -49,16 +49,8 @@ impl SceneService for Scenes {
         &self,
         _: Request<pb::ListScenesRequest>,
     ) -> Result<Response<pb::ListScenesResponse>, Status> {
-        let scenes = self
-            .state
-            .scenes
-            .read()
-            .expect("scene lock")
-            .iter()
-            .map(|e| scene_info(e))
-            .collect();
         Ok(Response::new(pb::ListScenesResponse {
-            scenes,
+            scenes: scene_infos(&self.state, |_| true),
             next_page_token: String::new(),
         }))
     }
@@ -67,25 +59,9 @@ impl SceneService for Scenes {
         &self,
         _: Request<pb::ListBuiltinsRequest>,
     ) -> Result<Response<pb::ListBuiltinsResponse>, Status> {
-        let scenes = self
-            .state
-            .scenes
-            .read()
-            .expect("scene lock")
-            .iter()
-            .filter(|e| e.scene.built_in)
-            .map(|e| scene_info(e))
-            .collect();
-        let assets = self
-            .state
-            .assets
-            .read()
-            .expect("asset lock")
-            .assets
-            .iter()
-            .filter(|a| a.built_in)
-            .map(|a| asset_info(a))
-            .collect();
-        Ok(Response::new(pb::ListBuiltinsResponse { scenes, assets }))
+        Ok(Response::new(pb::ListBuiltinsResponse {
+            scenes: scene_infos(&self.state, |e| e.scene.built_in),
+            assets: asset_infos(&self.state, |a| a.built_in),
+        }))
     }
 }
