@@ -9,7 +9,7 @@
 //! cargo run -p viswarp-assets -- OUTDIR  # writes elsewhere
 //! ```
 //!
-//! The test `tests/regenerate.rs` fails when the committed files differ from
+//! The test `tests/asset_tests/regenerate.rs` fails when the committed files differ from
 //! what [`generate`] produces.
 //!
 //! ## Files (in [`generate`] order)

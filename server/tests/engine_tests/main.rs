@@ -1,0 +1,4 @@
+//! The viswarp-server test harness (one binary): exact-answer engine tests and the
+//! in-process `serve` lifecycle.
+mod features;
+mod serve;
