@@ -7,7 +7,7 @@
 use crate::features::{feature_for, FeatureInput, FeatureKind, FeatureOutput};
 use crate::rig::Transform;
 use crate::scene::Scene;
-use crate::trace::{trace_isolated, trace_samples, Camera, PartMask, SampleBuffer, TraceStats};
+use crate::trace::{PartId, trace_isolated, trace_samples, Camera, PartMask, SampleBuffer, TraceStats};
 use std::time::Instant;
 
 /// A feature to compute over a part set.
@@ -39,14 +39,22 @@ fn ms(since: Instant) -> f64 {
     since.elapsed().as_secs_f64() * 1e3
 }
 
-/// Runs one evaluation. Queries whose kind has no estimator yet must be rejected by the
-/// caller; here they panic.
+/// Runs one evaluation. `previous` is the previous frame's final mask as part ids per
+/// pixel of this camera's raster (for motion coverage; `None` = nothing perceived).
+///
+/// # Panics
+/// When `previous` does not have one entry per pixel, or a query's kind has no
+/// estimator (callers validate both).
 pub fn evaluate(
     scene: &Scene,
     locals: &[Transform],
     camera: &Camera,
     queries: &[FeatureQuery],
+    previous: Option<&[PartId]>,
 ) -> Evaluation {
+    if let Some(p) = previous {
+        assert_eq!(p.len(), camera.pixel_count(), "previous mask size");
+    }
     let t0 = Instant::now();
     let (character, pose) = scene.pose_character_timed(locals);
 
@@ -84,6 +92,7 @@ pub fn evaluate(
                     .iter()
                     .find(|(m, _)| *m == q.mask)
                     .map(|(_, b)| &b[..]),
+                previous,
             };
             feature_for(q.kind).unwrap().evaluate(&input)
         })

@@ -17,7 +17,7 @@
 //! let scene = scenes.iter().find(|s| s.name == "open_room").unwrap();
 //! let head = [scene.part_id("head").unwrap()].into_iter().collect();
 //! let camera = Camera::look_at(Vec3::new(0.0, 1.5, 3.2), Vec3::new(0.0, 1.25, 0.0), Vec3::Y, 50.0, 64, 64);
-//! let eval = evaluate(scene, &scene.rest_pose(), &camera, &[FeatureQuery { kind: FeatureKind::Coverage, mask: head }]);
+//! let eval = evaluate(scene, &scene.rest_pose(), &camera, &[FeatureQuery { kind: FeatureKind::Coverage, mask: head }], None);
 //! assert!(eval.values[0].value > 0.0);
 //! ```
 

@@ -546,10 +546,13 @@ fn bad_input_gets_a_clear_status_and_never_kills_the_server() {
                 "pose.joints.rotations[0].joint",
             ),
             (
-                "motion coverage before its issue",
-                estimate_req("open_room", &["head"], &[pb::FeatureKind::MotionCoverage]),
-                Code::Unimplemented,
-                "motion_coverage",
+                "previous mask of the wrong size",
+                pb::EstimateFeaturesRequest {
+                    previous_mask: vec![0; 10],
+                    ..ok()
+                },
+                Code::InvalidArgument,
+                "previous_mask",
             ),
         ];
         for (what, req, code, field) in cases {

@@ -1,5 +1,5 @@
 //! Mean pixel-centre coordinate of `M(P)`, normalised to [0, 1]: `(x + 0.5) / W`
-//! (resp. `(y + 0.5) / H`, y from the top). 0.5 (the image centre) when `M(P)` is empty.
+//! (resp. `(y + 0.5) / H`, y from the top); 0 when `M(P)` is empty, like every feature.
 use super::{Feature, FeatureInput, FeatureKind, FeatureOutput};
 
 pub struct CentroidX;

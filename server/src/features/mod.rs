@@ -8,9 +8,10 @@
 mod centroid;
 mod coverage;
 mod extension;
+mod motion_coverage;
 mod visibility;
 
-use crate::trace::{PartMask, SampleBuffer};
+use crate::trace::{PartId, PartMask, SampleBuffer};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum FeatureKind {
@@ -29,6 +30,10 @@ pub struct FeatureInput<'a> {
     pub mask: &'a PartMask,
     /// Pixels of `P` with all other geometry removed and lighting ignored.
     pub unoccluded: Option<&'a [bool]>,
+    /// The previous frame's final mask as scene part ids per pixel
+    /// ([`PART_BACKGROUND`](crate::trace::PART_BACKGROUND) where nothing was
+    /// perceived); `None` means `M_{t−1} = ∅`.
+    pub previous: Option<&'a [PartId]>,
 }
 
 impl FeatureInput<'_> {
@@ -63,7 +68,7 @@ pub trait Feature: Sync {
     fn evaluate(&self, input: &FeatureInput) -> FeatureOutput;
 }
 
-/// The estimator for `kind`, or `None` where it is not implemented yet.
+/// The estimator for `kind` (`None` is reserved for kinds a release does not implement).
 pub fn feature_for(kind: FeatureKind) -> Option<&'static dyn Feature> {
     Some(match kind {
         FeatureKind::Coverage => &coverage::Coverage,
@@ -72,6 +77,6 @@ pub fn feature_for(kind: FeatureKind) -> Option<&'static dyn Feature> {
         FeatureKind::Visibility => &visibility::Visibility,
         FeatureKind::CentroidX => &centroid::CentroidX,
         FeatureKind::CentroidY => &centroid::CentroidY,
-        FeatureKind::MotionCoverage => return None,
+        FeatureKind::MotionCoverage => &motion_coverage::MotionCoverage,
     })
 }

@@ -279,3 +279,59 @@ pub fn scene_changes_unsupported(changes: Option<&pb::SceneChanges>, field: &str
         _ => Ok(()),
     }
 }
+
+/// The previous frame's perceived-label mask (format: perception.proto) as scene part
+/// ids per pixel. Labels refer to `mask_parts` (empty: the scene's part table); a label
+/// naming a part the scene no longer has matches no part set.
+pub fn previous_mask(
+    scene: &Scene,
+    bytes: &[u8],
+    mask_parts: &[String],
+    camera: &Camera,
+) -> Result<Option<Vec<crate::trace::PartId>>> {
+    if bytes.is_empty() {
+        return Ok(None);
+    }
+    if bytes.len() != camera.pixel_count() {
+        return Err(EngineError::invalid(
+            "previous_mask",
+            format!(
+                "must hold width_px × height_px = {} bytes, got {}",
+                camera.pixel_count(),
+                bytes.len()
+            ),
+        ));
+    }
+    let table: Vec<Option<crate::trace::PartId>> = if mask_parts.is_empty() {
+        (0..scene.parts.len()).map(|k| Some(crate::trace::PART_FIRST + k as u16)).collect()
+    } else {
+        if mask_parts.len() > 255 {
+            return Err(EngineError::invalid("previous_mask_parts", "at most 255 parts"));
+        }
+        mask_parts.iter().map(|p| scene.part_id(p)).collect()
+    };
+    bytes
+        .iter()
+        .enumerate()
+        .map(|(k, &label)| match label {
+            0 => Ok(crate::trace::PART_BACKGROUND),
+            l => match table.get(l as usize - 1) {
+                Some(id) => Ok(id.unwrap_or(crate::trace::PART_BACKGROUND)),
+                None => Err(EngineError::invalid(
+                    "previous_mask",
+                    format!("byte {k} holds label {l} but the part table has {} parts", table.len()),
+                )),
+            },
+        })
+        .collect::<Result<Vec<_>>>()
+        .map(Some)
+}
+
+/// This frame's perceived-label mask (format: perception.proto) over the scene's part
+/// table.
+pub fn label_mask(parts: &[crate::trace::PartId]) -> Vec<u8> {
+    parts
+        .iter()
+        .map(|&p| if p >= crate::trace::PART_FIRST { (p - crate::trace::PART_FIRST + 1) as u8 } else { 0 })
+        .collect()
+}

@@ -158,15 +158,14 @@ impl PerceptionService for Perception {
         let locals = convert::pose(&scene, req.pose.as_ref(), "pose")?;
         let features = convert::features(&scene, &req.features, "features")?;
         convert::scene_changes_unsupported(req.scene_changes.as_ref(), "scene_changes")?;
-        if !req.previous_mask.is_empty() || req.return_mask {
-            return Err(EngineError::Unimplemented(
-                "previous_mask / return_mask (motion coverage) are not implemented yet (estimator issue)".into(),
-            )
-            .into());
-        }
+        let previous =
+            convert::previous_mask(&scene, &req.previous_mask, &req.previous_mask_parts, &camera)?;
         let queries: Vec<_> = features.iter().map(|f| f.query).collect();
-        let eval = run_blocking(&self.state, move || {
-            evaluate(&scene, &locals, &camera, &queries)
+        let return_mask = req.return_mask;
+        let (eval, mask) = run_blocking(&self.state, move || {
+            let eval = evaluate(&scene, &locals, &camera, &queries, previous.as_deref());
+            let mask = return_mask.then(|| convert::label_mask(&eval.samples.perceived_parts()));
+            (eval, mask)
         })
         .await?;
         let values = features
@@ -188,7 +187,8 @@ impl PerceptionService for Perception {
             shadow_rays: eval.stats.shadow_rays,
             width_px: camera.width,
             height_px: camera.height,
-            ..Default::default()
+            mask_parts: if mask.is_some() { entry.scene.parts.clone() } else { Vec::new() },
+            perceived_mask: mask.unwrap_or_default(),
         }))
     }
 

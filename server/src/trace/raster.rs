@@ -73,6 +73,16 @@ impl SampleBuffer {
         self.lit.resize(n, false);
     }
 
+    /// The final mask of this frame as part ids per pixel: the hit's part where it is
+    /// perceived, [`PART_BACKGROUND`] elsewhere (what motion coverage compares with).
+    pub fn perceived_parts(&self) -> Vec<PartId> {
+        self.part
+            .iter()
+            .zip(&self.lit)
+            .map(|(&p, &lit)| if lit && p >= super::PART_FIRST { p } else { PART_BACKGROUND })
+            .collect()
+    }
+
     /// Whether pixel `k` is perceived for part set `mask`.
     #[inline]
     pub fn perceived(&self, k: usize, mask: &PartMask) -> bool {
