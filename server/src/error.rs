@@ -12,6 +12,15 @@ pub enum EngineError {
     /// A capability of the contract that a later release implements.
     #[error("{0}")]
     Unimplemented(String),
+    /// The id is taken.
+    #[error("{field}: {message}")]
+    AlreadyExists { field: String, message: String },
+    /// The request is valid but the target's state forbids it.
+    #[error("{0}")]
+    FailedPrecondition(String),
+    /// A size or count limit.
+    #[error("{0}")]
+    ResourceExhausted(String),
     /// An asset could not be imported.
     #[error("import failed: {0}")]
     Import(String),

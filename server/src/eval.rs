@@ -7,7 +7,9 @@
 use crate::features::{feature_for, FeatureInput, FeatureKind, FeatureOutput};
 use crate::rig::Transform;
 use crate::scene::Scene;
-use crate::trace::{PartId, trace_isolated, trace_samples, Camera, PartMask, SampleBuffer, TraceStats};
+use crate::trace::{
+    trace_isolated, trace_samples, Camera, PartId, PartMask, SampleBuffer, TraceStats,
+};
 use std::time::Instant;
 
 /// A feature to compute over a part set.

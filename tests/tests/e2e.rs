@@ -569,15 +569,356 @@ fn bad_input_gets_a_clear_status_and_never_kills_the_server() {
             .await
             .unwrap_err();
         assert_eq!(err.code(), Some(Code::Unimplemented));
-        let mut scenes = client.scenes();
-        let err = scenes
-            .delete_scene(pb::DeleteSceneRequest {
-                scene_id: "x".into(),
+        let err = client
+            .warp_step(pb::WarpStepRequest::default())
+            .await
+            .unwrap_err();
+        assert!(err.to_string().contains("not implemented yet"), "{err}");
+    });
+    assert!(server.is_running(), "the server survived every bad request");
+}
+
+fn coverage_of(r: &pb::EstimateFeaturesResponse) -> u64 {
+    r.values[0].perceived_pixels
+}
+
+#[test]
+fn scene_changes_move_and_hide_occluders_per_request() {
+    let server = ServerProcess::start().unwrap();
+    rt().block_on(async {
+        let client = server.client().await.unwrap();
+        let req = || estimate_req("pillar", &["hand_r"], &[pb::FeatureKind::Coverage]);
+        let open = coverage_of(&client.estimate_features(estimate_req("open_room", &["hand_r"], &[pb::FeatureKind::Coverage])).await.unwrap());
+        let behind = coverage_of(&client.estimate_features(req()).await.unwrap());
+        let node = |transform: Option<pb::Transform>, hidden: bool| pb::SceneChanges {
+            node_transforms: vec![pb::NodeTransform { node: "pillar".into(), transform, hidden }],
+            ..Default::default()
+        };
+        let hidden = coverage_of(
+            &client.estimate_features(pb::EstimateFeaturesRequest { scene_changes: Some(node(None, true)), ..req() }).await.unwrap(),
+        );
+        let moved = coverage_of(
+            &client
+                .estimate_features(pb::EstimateFeaturesRequest {
+                    scene_changes: Some(node(
+                        Some(pb::Transform { translation: Some(viswarp_client::vec3([4.0, 0.0, 0.0])), rotation: None, scale: None }),
+                        false,
+                    )),
+                    ..req()
+                })
+                .await
+                .unwrap(),
+        );
+        // An overlay is not stored: the next plain request sees the pillar again.
+        let again = coverage_of(&client.estimate_features(req()).await.unwrap());
+        println!("hand_r px: open room {open}, behind pillar {behind}, pillar hidden {hidden}, moved away {moved}, again {again}");
+        assert!(behind < open);
+        assert_eq!(hidden, open, "hiding the pillar leaves the open room");
+        assert_eq!(moved, open, "moving the pillar 4 m aside leaves the open room");
+        assert_eq!(again, behind);
+
+        // Lights: with every light removed and tau above a·ambient nothing is perceived.
+        let info = client.get_scene("pillar").await.unwrap();
+        let names: Vec<String> = info.scene.unwrap().lights.into_iter().map(|l| l.name).collect();
+        assert!(!names.is_empty());
+        let dark = client
+            .estimate_features(pb::EstimateFeaturesRequest {
+                scene_changes: Some(pb::SceneChanges {
+                    lights_removed: names,
+                    perception: Some(pb::PerceptionSettings { lighting_enabled: true, ambient: 0.15, tau: 0.5 }),
+                    ..Default::default()
+                }),
+                ..req()
+            })
+            .await
+            .unwrap();
+        assert_eq!(coverage_of(&dark), 0);
+        assert_eq!(dark.shadow_rays, 0);
+
+        // Unknown nodes and lights are named in the error.
+        let err = client
+            .estimate_features(pb::EstimateFeaturesRequest {
+                scene_changes: Some(pb::SceneChanges {
+                    node_transforms: vec![pb::NodeTransform { node: "unicorn".into(), transform: None, hidden: true }],
+                    ..Default::default()
+                }),
+                ..req()
             })
             .await
             .unwrap_err();
-        assert_eq!(err.code(), Code::Unimplemented);
-        assert!(err.message().contains("not implemented yet"));
+        assert_eq!(err.code(), Some(Code::InvalidArgument));
+        assert!(err.to_string().contains("scene_changes.node_transforms[0].node"), "{err}");
     });
-    assert!(server.is_running(), "the server survived every bad request");
+}
+
+#[test]
+fn uploaded_assets_build_scenes_that_measure_like_the_builtins() {
+    let server = ServerProcess::start().unwrap();
+    rt().block_on(async {
+        let client = server.client().await.unwrap();
+        let env = std::fs::read(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../assets/builtin/env_pillar.glb"
+        ))
+        .unwrap();
+        let up = client
+            .upload_asset("env_pillar.glb", pb::AssetFormat::Glb, env.clone())
+            .await
+            .unwrap();
+        let asset = up.asset.unwrap();
+        assert!(asset.id.starts_with("sha256:") && !up.already_existed);
+        assert!(asset.nodes.iter().any(|n| n == "pillar"));
+        let again = client
+            .upload_asset("copy.glb", pb::AssetFormat::Glb, env)
+            .await
+            .unwrap();
+        assert!(
+            again.already_existed && again.asset.unwrap().id == asset.id,
+            "content-addressed"
+        );
+
+        let info = client
+            .create_scene(pb::CreateSceneRequest {
+                scene: Some(pb::Scene {
+                    id: "my-pillar".into(),
+                    character_asset_id: "builtin:character.glb".into(),
+                    environment_asset_ids: vec![asset.id.clone()],
+                    perception: Some(pb::PerceptionSettings {
+                        lighting_enabled: true,
+                        ambient: 0.15,
+                        tau: 0.0,
+                    }),
+                    ..Default::default()
+                }),
+                copy_from_scene_id: String::new(),
+            })
+            .await
+            .unwrap();
+        assert_eq!(info.revision, 1);
+        assert!(
+            info.scene.as_ref().unwrap().lights.len() >= 2,
+            "lights come from the environment"
+        );
+        let mine = coverage_of(
+            &client
+                .estimate_features(estimate_req(
+                    "my-pillar",
+                    &["hand_r"],
+                    &[pb::FeatureKind::Coverage],
+                ))
+                .await
+                .unwrap(),
+        );
+        let builtin = coverage_of(
+            &client
+                .estimate_features(estimate_req(
+                    "pillar",
+                    &["hand_r"],
+                    &[pb::FeatureKind::Coverage],
+                ))
+                .await
+                .unwrap(),
+        );
+        assert_eq!(mine, builtin, "same assets, same pixels");
+
+        // A stored update moves the pillar for good.
+        let updated = client
+            .update_scene(pb::UpdateSceneRequest {
+                scene_id: "my-pillar".into(),
+                changes: Some(pb::SceneChanges {
+                    node_transforms: vec![pb::NodeTransform {
+                        node: "pillar".into(),
+                        transform: None,
+                        hidden: true,
+                    }],
+                    ..Default::default()
+                }),
+                expected_revision: Some(1),
+                ..Default::default()
+            })
+            .await
+            .unwrap();
+        assert_eq!(updated.revision, 2);
+        let open = coverage_of(
+            &client
+                .estimate_features(estimate_req(
+                    "open_room",
+                    &["hand_r"],
+                    &[pb::FeatureKind::Coverage],
+                ))
+                .await
+                .unwrap(),
+        );
+        let now = coverage_of(
+            &client
+                .estimate_features(estimate_req(
+                    "my-pillar",
+                    &["hand_r"],
+                    &[pb::FeatureKind::Coverage],
+                ))
+                .await
+                .unwrap(),
+        );
+        assert_eq!(now, open);
+        let stale = client
+            .update_scene(pb::UpdateSceneRequest {
+                scene_id: "my-pillar".into(),
+                expected_revision: Some(1),
+                ..Default::default()
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(stale.code(), Some(Code::FailedPrecondition));
+
+        // Copies of built-ins, ids taken, read-only built-ins.
+        let copy = client
+            .create_scene(pb::CreateSceneRequest {
+                scene: None,
+                copy_from_scene_id: "show_tablet".into(),
+            })
+            .await
+            .unwrap();
+        assert!(copy.parts.iter().any(|p| p == "tablet"));
+        assert!(copy.scene.unwrap().id.starts_with("scene-"));
+        let taken = client
+            .create_scene(pb::CreateSceneRequest {
+                scene: Some(pb::Scene {
+                    id: "my-pillar".into(),
+                    ..Default::default()
+                }),
+                copy_from_scene_id: "open_room".into(),
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(taken.code(), Some(Code::AlreadyExists));
+        let ro = client
+            .update_scene(pb::UpdateSceneRequest {
+                scene_id: "pillar".into(),
+                ..Default::default()
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(ro.code(), Some(Code::FailedPrecondition));
+        let missing = client
+            .create_scene(pb::CreateSceneRequest {
+                scene: Some(pb::Scene {
+                    character_asset_id: "sha256:00".into(),
+                    ..Default::default()
+                }),
+                copy_from_scene_id: String::new(),
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(missing.code(), Some(Code::NotFound));
+        assert!(missing.to_string().contains("scene.character_asset_id"));
+
+        // An asset in use cannot go; after its scene is deleted it can.
+        let mut assets = client.assets();
+        let busy = assets
+            .delete_asset(pb::DeleteAssetRequest {
+                asset_id: asset.id.clone(),
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(busy.code(), Code::FailedPrecondition);
+        client
+            .scenes()
+            .delete_scene(pb::DeleteSceneRequest {
+                scene_id: "my-pillar".into(),
+            })
+            .await
+            .unwrap();
+        assets
+            .delete_asset(pb::DeleteAssetRequest {
+                asset_id: asset.id.clone(),
+            })
+            .await
+            .unwrap();
+        let gone = client.get_scene("my-pillar").await.unwrap_err();
+        assert_eq!(gone.code(), Some(Code::NotFound));
+    });
+}
+
+#[test]
+fn uploads_are_checked_and_bvh_clips_import() {
+    let server = ServerProcess::start().unwrap();
+    rt().block_on(async {
+        let client = server.client().await.unwrap();
+        use pb::upload_asset_request::Msg;
+        let header = |size: u64, sha: Option<String>| pb::UploadAssetRequest {
+            msg: Some(Msg::Header(pb::UploadAssetHeader {
+                name: "x.glb".into(),
+                format: pb::AssetFormat::Glb as i32,
+                total_size_bytes: size,
+                sha256: sha,
+                options: None,
+            })),
+        };
+        let chunk = |n: usize| pb::UploadAssetRequest {
+            msg: Some(Msg::Chunk(vec![0u8; n])),
+        };
+        let mut assets = client.assets();
+        let cases: Vec<(&str, Vec<pb::UploadAssetRequest>, Code)> = vec![
+            ("chunk first", vec![chunk(10)], Code::FailedPrecondition),
+            (
+                "short stream",
+                vec![header(100, None), chunk(10)],
+                Code::InvalidArgument,
+            ),
+            (
+                "oversized chunk",
+                vec![header(70_000, None), chunk(70_000)],
+                Code::InvalidArgument,
+            ),
+            (
+                "too large",
+                vec![header(65 * 1024 * 1024, None)],
+                Code::ResourceExhausted,
+            ),
+            (
+                "sha mismatch",
+                vec![header(10, Some("0".repeat(64))), chunk(10)],
+                Code::InvalidArgument,
+            ),
+            (
+                "not a glTF",
+                vec![header(10, None), chunk(10)],
+                Code::InvalidArgument,
+            ),
+        ];
+        for (what, msgs, code) in cases {
+            let err = assets
+                .upload_asset(tokio_stream::iter(msgs))
+                .await
+                .unwrap_err();
+            println!("{what}: {:?} {}", err.code(), err.message());
+            assert_eq!(err.code(), code, "{what}: {}", err.message());
+        }
+
+        let path = concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../../shared/data/cmu-mocap-13_26-via-gz-common/13_26.bvh"
+        );
+        let Ok(bvh) = std::fs::read(path) else {
+            println!("skipping the BVH upload: {path} not found");
+            return;
+        };
+        let up = client
+            .upload_asset("13_26.bvh", pb::AssetFormat::Bvh, bvh)
+            .await
+            .unwrap();
+        let a = up.asset.unwrap();
+        println!(
+            "13_26.bvh: {} joints, clips {:?}",
+            a.joints.len(),
+            a.clips
+                .iter()
+                .map(|c| (&c.name, c.duration_s))
+                .collect::<Vec<_>>()
+        );
+        assert_eq!(a.format, pb::AssetFormat::Bvh as i32);
+        assert_eq!(a.joints.len(), 31);
+        assert_eq!(a.clips.len(), 1);
+        assert!((a.clips[0].duration_s - 25.23).abs() < 0.01);
+    });
 }

@@ -40,6 +40,15 @@ pub struct CameraDescriptor {
     #[serde(default = "y_up")]
     pub up: [f32; 3],
     pub fov_y_deg: f32,
+    /// Raster of the default camera.
+    #[serde(default = "default_raster")]
+    pub width_px: u32,
+    #[serde(default = "default_raster")]
+    pub height_px: u32,
+}
+
+fn default_raster() -> u32 {
+    128
 }
 
 fn y_up() -> [f32; 3] {

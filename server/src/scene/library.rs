@@ -1,7 +1,11 @@
 //! Imported assets keyed by content id, and scene assembly from descriptors.
 use super::import::{import_gltf, ImportedAsset};
+use super::spec::{PropSpec, SceneSpec};
 use super::{builtin, CharacterModel, Scene, SceneDescriptor, StaticModel};
 use crate::error::{EngineError, Result};
+use crate::rig::Transform;
+use crate::trace::Perception;
+use glam::{Quat, Vec3};
 use sha2::{Digest, Sha256};
 use std::sync::Arc;
 
@@ -22,7 +26,7 @@ pub struct AssetRecord {
     pub format: AssetFormat,
     pub size_bytes: u64,
     pub built_in: bool,
-    pub imported: ImportedAsset,
+    pub imported: Arc<ImportedAsset>,
     /// The asset as a character (skeleton + meshes), when it has meshes.
     pub character: Option<Arc<CharacterModel>>,
     /// The asset baked rigidly at rest (for environments and props).
@@ -42,19 +46,150 @@ pub fn sha256_hex(bytes: &[u8]) -> String {
         .collect()
 }
 
+/// How to bring a file into the world frame (metres, +Y up).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ImportOptions {
+    /// Metres per file unit; `None`: glTF 1, BVH detected from the skeleton height.
+    pub unit_scale_m: Option<f32>,
+    /// The file is +Z up (rotated by −90° about +X).
+    pub z_up: bool,
+}
+
+/// Places the whole asset under a new root node holding `xf` (unit scale, up axis):
+/// every joint index shifts by one.
+fn wrap_root(mut a: ImportedAsset, xf: Transform, name: &str) -> ImportedAsset {
+    let s = &mut a.skeleton;
+    s.names.insert(0, name.to_owned());
+    s.parents = std::iter::once(None)
+        .chain(s.parents.iter().map(|p| Some(p.map_or(0, |p| p + 1))))
+        .collect();
+    s.rest.insert(0, xf);
+    // Inverse bind matrices stay: skin = (root · model) · IBM moves every skinned vertex
+    // by the new root's transform, as it does rigid ones.
+    a.inverse_bind.insert(0, glam::Mat4::IDENTITY);
+    let m = xf.to_mat4();
+    for j in a.skin_joints.iter_mut() {
+        *j += 1;
+    }
+    for mesh in a.meshes.iter_mut() {
+        match &mut mesh.binding {
+            super::import::Binding::Rigid { joint } => *joint += 1,
+            super::import::Binding::Skinned { joints, .. } => {
+                for js in joints.iter_mut() {
+                    for j in js.iter_mut() {
+                        *j += 1;
+                    }
+                }
+            }
+        }
+    }
+    for clip in a.clips.iter_mut() {
+        for t in clip.tracks.iter_mut() {
+            t.joint += 1;
+        }
+    }
+    for l in a.lights.iter_mut() {
+        l.position = m.transform_point3(l.position);
+        l.direction = m.transform_vector3(l.direction).normalize_or_zero();
+    }
+    a
+}
+
+fn root_transform(scale: f32, z_up: bool) -> Transform {
+    Transform {
+        translation: Vec3::ZERO,
+        rotation: if z_up {
+            Quat::from_rotation_x(-std::f32::consts::FRAC_PI_2)
+        } else {
+            Quat::IDENTITY
+        },
+        scale: Vec3::splat(scale),
+    }
+}
+
+/// Imports a BVH file as a skeleton with one clip (named after the file) and no mesh.
+pub fn import_bvh(name: &str, text: &str, options: ImportOptions) -> Result<ImportedAsset> {
+    let motion = super::bvh::parse_bvh(text)?;
+    let scale = options
+        .unit_scale_m
+        .unwrap_or_else(|| motion.guess_unit_scale());
+    let clip_name = name.trim_end_matches(".bvh").trim_end_matches(".BVH");
+    let asset = ImportedAsset {
+        skeleton: motion.skeleton_scaled(scale),
+        inverse_bind: vec![glam::Mat4::IDENTITY; motion.skeleton.len()],
+        skin_joints: Vec::new(),
+        meshes: Vec::new(),
+        clips: vec![motion.to_clip(
+            if clip_name.is_empty() {
+                "clip"
+            } else {
+                clip_name
+            },
+            scale,
+        )],
+        lights: Vec::new(),
+        scene_extras: serde_json::Value::Null,
+    };
+    Ok(if options.z_up {
+        wrap_root(asset, root_transform(1.0, true), "z_up")
+    } else {
+        asset
+    })
+}
+
 /// Imports a glTF/GLB asset.
 pub fn import_asset(name: &str, bytes: &[u8], built_in: bool) -> Result<AssetRecord> {
-    let imported = import_gltf(bytes)?;
+    import_asset_with(
+        name,
+        bytes,
+        built_in,
+        AssetFormat::Glb,
+        ImportOptions::default(),
+    )
+}
+
+/// Imports a glTF/GLB or BVH asset with import options.
+pub fn import_asset_with(
+    name: &str,
+    bytes: &[u8],
+    built_in: bool,
+    format: AssetFormat,
+    options: ImportOptions,
+) -> Result<AssetRecord> {
+    if let Some(s) = options.unit_scale_m {
+        if !(s.is_finite() && s > 0.0) {
+            return Err(EngineError::invalid(
+                "header.options.unit_scale_m",
+                format!("must be finite and > 0, got {s}"),
+            ));
+        }
+    }
+    let imported = match format {
+        AssetFormat::Bvh => {
+            let text = std::str::from_utf8(bytes)
+                .map_err(|e| EngineError::Import(format!("BVH is not UTF-8: {e}")))?;
+            import_bvh(name, text, options)?
+        }
+        AssetFormat::Glb | AssetFormat::Gltf => {
+            let a = import_gltf(bytes)?;
+            let scale = options.unit_scale_m.unwrap_or(1.0);
+            if scale != 1.0 || options.z_up {
+                wrap_root(a, root_transform(scale, options.z_up), "import_root")
+            } else {
+                a
+            }
+        }
+    };
     let character = if imported.meshes.is_empty() {
         None
     } else {
         Some(Arc::new(CharacterModel::from_imported(&imported)?))
     };
     let rigid = Arc::new(StaticModel::from_imported(&imported));
-    let format = if bytes.starts_with(b"glTF") {
-        AssetFormat::Glb
-    } else {
-        AssetFormat::Gltf
+    let format = match format {
+        AssetFormat::Bvh => AssetFormat::Bvh,
+        _ if bytes.starts_with(b"glTF") => AssetFormat::Glb,
+        _ => AssetFormat::Gltf,
     };
     let sha256 = sha256_hex(bytes);
     Ok(AssetRecord {
@@ -68,7 +203,7 @@ pub fn import_asset(name: &str, bytes: &[u8], built_in: bool) -> Result<AssetRec
         format,
         size_bytes: bytes.len() as u64,
         built_in,
-        imported,
+        imported: Arc::new(imported),
         character,
         rigid,
     })
@@ -96,34 +231,55 @@ impl AssetLibrary {
         rec
     }
 
-    /// Assembles a scene from a descriptor whose asset fields name library entries.
-    pub fn build_scene(&self, id: String, built_in: bool, desc: &SceneDescriptor) -> Result<Scene> {
+    /// Resolves a descriptor whose asset fields name library entries.
+    pub fn resolve(&self, id: String, built_in: bool, desc: &SceneDescriptor) -> Result<SceneSpec> {
         let lookup = |field: &str, key: &str| {
             self.get(key).cloned().ok_or_else(|| {
                 EngineError::not_found(field.to_owned(), format!("unknown asset '{key}'"))
             })
         };
-        let character = lookup("character", &desc.character)?
-            .character
-            .clone()
-            .ok_or_else(|| {
-                EngineError::invalid(
-                    "character",
-                    format!("asset '{}' has no meshes", desc.character),
-                )
-            })?;
-        let environment = match &desc.environment {
-            Some(e) => Some(lookup("environment", e)?),
-            None => None,
-        };
-        Scene::build(
+        let character = lookup("character", &desc.character)?;
+        let environments = desc
+            .environment
+            .iter()
+            .map(|e| lookup("environment", e))
+            .collect::<Result<Vec<_>>>()?;
+        let props = desc
+            .props
+            .iter()
+            .map(|p| {
+                Ok(PropSpec {
+                    asset: lookup("props.asset", &p.asset)?,
+                    joint: p.joint.clone(),
+                    offset: transform(p.translation, p.rotation, "props.rotation")?,
+                    part: p.part.clone(),
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        let t = &desc.character_transform;
+        Ok(SceneSpec {
             id,
+            name: desc.name.clone(),
+            description: desc.description.clone(),
             built_in,
-            desc,
+            lights: environments
+                .iter()
+                .flat_map(|e| e.rigid.lights.iter().cloned())
+                .collect(),
             character,
-            environment.as_ref().map(|e| &*e.rigid),
-            |key| Ok(lookup("props.asset", key)?.rigid.clone()),
-        )
+            environments,
+            character_root: transform(t.translation, t.rotation, "character_transform.rotation")?,
+            props,
+            part_tags: Vec::new(),
+            perception: Perception {
+                lighting_enabled: desc.lighting.enabled,
+                ambient: desc.lighting.ambient,
+                tau: desc.lighting.tau,
+            },
+            default_camera: desc.observer.clone(),
+            node_overrides: Vec::new(),
+            revision: 1,
+        })
     }
 
     /// Imports the embedded built-in assets and assembles the built-in scenes.
@@ -138,8 +294,24 @@ impl AssetLibrary {
             .map_err(|e| EngineError::Import(format!("built-in scenes.json: {e}")))?;
         let scenes = descs
             .iter()
-            .map(|d| lib.build_scene(d.name.clone(), true, d))
+            .map(|d| Scene::build(lib.resolve(d.name.clone(), true, d)?))
             .collect::<Result<Vec<_>>>()?;
         Ok((lib, scenes))
     }
+}
+
+fn transform(translation: [f32; 3], rotation: [f32; 4], field: &str) -> Result<Transform> {
+    let q = Quat::from_array(rotation);
+    let t = Vec3::from(translation);
+    if !q.is_finite() || q.length_squared() < 1e-12 || !t.is_finite() {
+        return Err(EngineError::invalid(
+            field,
+            "must be a finite transform with a non-zero rotation",
+        ));
+    }
+    Ok(Transform {
+        translation: t,
+        rotation: q.normalize(),
+        scale: Vec3::ONE,
+    })
 }

@@ -5,12 +5,16 @@
 //! lights, perception settings and the part table.
 
 pub mod builtin;
+pub mod bvh;
 mod descriptor;
 pub mod import;
 pub mod library;
 mod model;
+pub mod roles;
+mod spec;
 
 pub use descriptor::{
     CameraDescriptor, LightingDescriptor, PropDescriptor, SceneDescriptor, TransformDescriptor,
 };
 pub use model::{CharacterMesh, CharacterModel, MeshBind, PoseTimes, Prop, Scene, StaticModel};
+pub use spec::{NodeOverride, PropSpec, SceneChanges, SceneSpec, MAX_LIGHTS};

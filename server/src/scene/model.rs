@@ -1,12 +1,14 @@
 //! Runtime scene data built from imported assets.
 use super::import::{Binding, ImportedAsset, LightKind as ImportedLightKind};
-use super::{CameraDescriptor, SceneDescriptor};
+use super::library::AssetRecord;
+use super::spec::{NodeOverride, SceneChanges, SceneSpec, MAX_ENVIRONMENTS, MAX_PROPS};
+use super::CameraDescriptor;
 use crate::error::{EngineError, Result};
 use crate::rig::{local_to_model, skin_positions, Clip, Skeleton, SkinnedMesh, Transform};
 use crate::trace::{
     Light, LightKind, PartId, PartMask, Perception, TriangleSet, PART_ENVIRONMENT, PART_FIRST,
 };
-use glam::{Mat4, Quat, Vec3, Vec3A};
+use glam::{Mat4, Vec3, Vec3A};
 use obvhs::triangle::Triangle;
 use std::sync::Arc;
 use std::time::Instant;
@@ -38,6 +40,9 @@ pub enum MeshBind {
 #[derive(Clone, Debug)]
 pub struct CharacterMesh {
     pub name: String,
+    /// The node that instantiates the mesh.
+    pub node: String,
+    /// Tag from the asset alone (`extras.part`, else the mesh name).
     pub part: String,
     pub bind: MeshBind,
     pub triangles: Vec<[u32; 3]>,
@@ -75,6 +80,7 @@ impl CharacterModel {
             .iter()
             .map(|m| CharacterMesh {
                 name: m.mesh_name.clone(),
+                node: m.node_name.clone(),
                 part: m.extras_part.clone().unwrap_or_else(|| m.mesh_name.clone()),
                 bind: match &m.binding {
                     Binding::Skinned { joints, weights } => MeshBind::Skinned(SkinnedMesh {
@@ -202,7 +208,8 @@ pub struct Prop {
     pub model: Arc<StaticModel>,
 }
 
-/// Everything the evaluator needs about one scene. Immutable once built.
+/// Everything the evaluator needs about one scene. Immutable once built; changes build
+/// a new scene from [`Scene::spec`].
 pub struct Scene {
     pub id: String,
     pub name: String,
@@ -211,62 +218,165 @@ pub struct Scene {
     pub character: Arc<CharacterModel>,
     pub character_root: Mat4,
     pub props: Vec<Prop>,
-    /// The static environment with its BVH, built once.
-    pub environment: TriangleSet,
+    /// The static environment with its BVH, built once per scene (and again only when
+    /// its nodes move).
+    pub environment: Arc<TriangleSet>,
     pub lights: Vec<Light>,
     pub perception: Perception,
     /// Part names; part `k` has id `PART_FIRST + k`.
     pub parts: Vec<String>,
     pub default_camera: CameraDescriptor,
+    /// What the scene was built from.
+    pub spec: SceneSpec,
     /// Per character mesh, the part id of its triangles.
     mesh_part: Vec<PartId>,
     prop_part: Vec<PartId>,
 }
 
-fn quat(q: [f32; 4], field: &str) -> Result<Quat> {
-    let q = Quat::from_array(q);
-    if !q.is_finite() || q.length_squared() < 1e-12 {
-        return Err(EngineError::invalid(
-            field,
-            "must be a finite non-zero quaternion",
-        ));
+/// The part tag of a character mesh: the explicit map (by mesh, then node name), else
+/// the mesh's `extras.part`, else its name.
+fn mesh_tag<'a>(mesh: &'a CharacterMesh, tags: &'a [(String, String)]) -> &'a str {
+    tags.iter()
+        .find(|(k, _)| *k == mesh.name)
+        .or_else(|| tags.iter().find(|(k, _)| *k == mesh.node))
+        .map(|(_, v)| v.as_str())
+        .unwrap_or(&mesh.part)
+}
+
+/// Bakes every environment asset's meshes into world space, with node overrides
+/// applied, and builds the BVH.
+fn bake_environment(envs: &[Arc<AssetRecord>], overrides: &[NodeOverride]) -> Result<TriangleSet> {
+    // Resolve each override to (asset, joint); names must be unique across assets.
+    let mut targets = Vec::with_capacity(overrides.len());
+    for (k, o) in overrides.iter().enumerate() {
+        let hits: Vec<(usize, usize)> = envs
+            .iter()
+            .enumerate()
+            .flat_map(|(a, e)| {
+                let names = &e.imported.skeleton.names;
+                names
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, n)| **n == o.node)
+                    .map(move |(j, _)| (a, j))
+            })
+            .collect();
+        match hits.as_slice() {
+            [one] => targets.push(*one),
+            [] => {
+                return Err(EngineError::invalid(
+                    format!("node_transforms[{k}].node"),
+                    format!("unknown environment node '{}'", o.node),
+                ))
+            }
+            _ => {
+                return Err(EngineError::invalid(
+                    format!("node_transforms[{k}].node"),
+                    format!(
+                        "node name '{}' is ambiguous across the scene's environment assets",
+                        o.node
+                    ),
+                ))
+            }
+        }
     }
-    Ok(q.normalize())
+    let (mut tris, mut albedo) = (Vec::new(), Vec::new());
+    for (a, env) in envs.iter().enumerate() {
+        let asset = &env.imported;
+        let skel = &asset.skeleton;
+        let mut locals = skel.rest.clone();
+        let mut hidden = vec![false; skel.len()];
+        for (o, &(ta, j)) in overrides.iter().zip(&targets) {
+            if ta == a {
+                if let Some(t) = o.transform {
+                    locals[j] = t;
+                }
+                hidden[j] = o.hidden;
+            }
+        }
+        for j in 0..skel.len() {
+            if let Some(p) = skel.parents[j] {
+                hidden[j] |= hidden[p];
+            }
+        }
+        let mut model = vec![Mat4::IDENTITY; skel.len()];
+        local_to_model(skel, Mat4::IDENTITY, &locals, 0, &mut model);
+        for m in &asset.meshes {
+            let (joint, xf) = match m.binding {
+                Binding::Rigid { joint } => (joint, model[joint]),
+                Binding::Skinned { .. } => (0, Mat4::IDENTITY),
+            };
+            if hidden[joint] {
+                continue;
+            }
+            tris.extend(m.triangles.iter().map(|t| {
+                let v = |i: u32| Vec3A::from(xf.transform_point3(m.positions[i as usize]));
+                Triangle {
+                    v0: v(t[0]),
+                    v1: v(t[1]),
+                    v2: v(t[2]),
+                }
+            }));
+            albedo.extend(std::iter::repeat_n(m.albedo, m.triangles.len()));
+        }
+    }
+    let n = tris.len();
+    Ok(TriangleSet::build(tris, vec![PART_ENVIRONMENT; n], albedo))
 }
 
 impl Scene {
-    /// Assembles a scene. `resolve` maps an asset name in the descriptor to its import.
-    pub fn build(
-        id: String,
-        built_in: bool,
-        desc: &SceneDescriptor,
-        character: Arc<CharacterModel>,
-        environment: Option<&StaticModel>,
-        mut resolve_prop: impl FnMut(&str) -> Result<Arc<StaticModel>>,
-    ) -> Result<Scene> {
-        let mut parts = character.part_names();
+    /// Assembles a scene: resolves props and part tags and builds the environment BVH.
+    pub fn build(spec: SceneSpec) -> Result<Scene> {
+        Scene::build_reusing(spec, None)
+    }
+
+    /// [`Scene::build`], reusing `environment` when the node overrides are unchanged.
+    fn build_reusing(spec: SceneSpec, environment: Option<Arc<TriangleSet>>) -> Result<Scene> {
+        let character = spec.character.character.clone().ok_or_else(|| {
+            EngineError::invalid(
+                "character_asset_id",
+                format!("asset '{}' has no meshes", spec.character.id),
+            )
+        })?;
+        if spec.props.len() > MAX_PROPS {
+            return Err(EngineError::invalid(
+                "props",
+                format!("at most {MAX_PROPS} props"),
+            ));
+        }
+        if spec.environments.len() > MAX_ENVIRONMENTS {
+            return Err(EngineError::invalid(
+                "environment_asset_ids",
+                format!("at most {MAX_ENVIRONMENTS} environment assets"),
+            ));
+        }
+        let mut parts: Vec<String> = Vec::new();
+        for m in &character.meshes {
+            let tag = mesh_tag(m, &spec.part_tags);
+            if !parts.iter().any(|p| p == tag) {
+                parts.push(tag.to_owned());
+            }
+        }
         let mut props = Vec::new();
-        for (k, p) in desc.props.iter().enumerate() {
+        for (k, p) in spec.props.iter().enumerate() {
             let joint = character.skeleton.find(&p.joint).ok_or_else(|| {
-                EngineError::not_found(
+                EngineError::invalid(
                     format!("props[{k}].joint"),
                     format!("unknown joint '{}'", p.joint),
                 )
             })?;
-            let offset = Mat4::from_rotation_translation(
-                quat(p.rotation, &format!("props[{k}].rotation"))?,
-                Vec3::from(p.translation),
-            );
             if !parts.contains(&p.part) {
                 parts.push(p.part.clone());
             }
             props.push(Prop {
                 part: p.part.clone(),
                 joint,
-                offset,
-                model: resolve_prop(&p.asset)?,
+                offset: p.offset.to_mat4(),
+                model: p.asset.rigid.clone(),
             });
         }
+        // Sorted, as SceneInfo.parts promises: a part's label is its index + 1.
+        parts.sort();
         if parts.len() + PART_FIRST as usize > PartMask::MAX_PARTS {
             return Err(EngineError::invalid(
                 "parts",
@@ -278,44 +388,52 @@ impl Scene {
         }
         let id_of =
             |name: &str| PART_FIRST + parts.iter().position(|p| p == name).unwrap() as PartId;
-        let mesh_part = character.meshes.iter().map(|m| id_of(&m.part)).collect();
+        let mesh_part = character
+            .meshes
+            .iter()
+            .map(|m| id_of(mesh_tag(m, &spec.part_tags)))
+            .collect();
         let prop_part = props.iter().map(|p| id_of(&p.part)).collect();
-
-        let (environment, lights) = match environment {
-            Some(env) => {
-                let tris: Vec<Triangle> = env.world_triangles(Mat4::IDENTITY).collect();
-                let n = tris.len();
-                (
-                    TriangleSet::build(tris, vec![PART_ENVIRONMENT; n], env.albedo.clone()),
-                    env.lights.clone(),
-                )
-            }
-            None => (TriangleSet::default(), Vec::new()),
+        let environment = match environment {
+            Some(e) => e,
+            None => Arc::new(bake_environment(&spec.environments, &spec.node_overrides)?),
         };
-        let t = &desc.character_transform;
-        let character_root = Mat4::from_rotation_translation(
-            quat(t.rotation, "character_transform.rotation")?,
-            Vec3::from(t.translation),
-        );
         Ok(Scene {
-            id,
-            name: desc.name.clone(),
-            description: desc.description.clone(),
-            built_in,
+            id: spec.id.clone(),
+            name: spec.name.clone(),
+            description: spec.description.clone(),
+            built_in: spec.built_in,
             character,
-            character_root,
+            character_root: spec.character_root.to_mat4(),
             props,
             environment,
-            lights,
-            perception: Perception {
-                lighting_enabled: desc.lighting.enabled,
-                ambient: desc.lighting.ambient,
-                tau: desc.lighting.tau,
-            },
+            lights: spec.lights.clone(),
+            perception: spec.perception,
             parts,
-            default_camera: desc.observer.clone(),
+            default_camera: spec.default_camera.clone(),
+            spec,
             mesh_part,
             prop_part,
+        })
+    }
+
+    /// This scene with `changes` applied (for a request overlay or a stored update).
+    /// The environment BVH is rebuilt only when nodes move.
+    pub fn with_changes(&self, changes: &SceneChanges, field: &str) -> Result<Scene> {
+        let mut spec = self.spec.clone();
+        spec.apply(changes, field)?;
+        let reuse =
+            (spec.node_overrides == self.spec.node_overrides).then(|| self.environment.clone());
+        Scene::build_reusing(spec, reuse).map_err(|e| match e {
+            EngineError::InvalidArgument { field: f, message }
+                if f.starts_with("node_transforms") =>
+            {
+                EngineError::InvalidArgument {
+                    field: format!("{field}.{f}"),
+                    message,
+                }
+            }
+            other => other,
         })
     }
 

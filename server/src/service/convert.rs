@@ -4,8 +4,8 @@ use crate::error::{EngineError, Result};
 use crate::eval::FeatureQuery;
 use crate::features::FeatureKind;
 use crate::rig::Transform;
-use crate::scene::Scene;
-use crate::trace::{Camera, CameraError, PartMask};
+use crate::scene::{NodeOverride, Scene, SceneChanges, MAX_LIGHTS};
+use crate::trace::{Camera, CameraError, Light, LightKind, PartMask, Perception};
 use glam::{Quat, Vec3};
 use viswarp_proto::v1 as pb;
 
@@ -271,13 +271,182 @@ pub fn features(
         .collect()
 }
 
-pub fn scene_changes_unsupported(changes: Option<&pb::SceneChanges>, field: &str) -> Result<()> {
-    match changes {
-        Some(c) if *c != pb::SceneChanges::default() => Err(EngineError::Unimplemented(format!(
-            "{field}: per-request scene changes are not implemented yet (estimator issue)"
-        ))),
-        _ => Ok(()),
+/// A transform; unset parts default to identity (scale (1, 1, 1)).
+pub fn transform(t: &pb::Transform, field: &str) -> Result<Transform> {
+    let translation =
+        vec3(t.translation.as_ref(), &format!("{field}.translation"))?.unwrap_or(Vec3::ZERO);
+    let rotation = match &t.rotation {
+        Some(q) => quat(q, &format!("{field}.rotation"))?,
+        None => Quat::IDENTITY,
+    };
+    let scale = vec3(t.scale.as_ref(), &format!("{field}.scale"))?.unwrap_or(Vec3::ONE);
+    if scale.abs().min_element() < 1e-6 {
+        return Err(EngineError::invalid(
+            format!("{field}.scale"),
+            "components must be non-zero",
+        ));
     }
+    Ok(Transform {
+        translation,
+        rotation,
+        scale,
+    })
+}
+
+pub fn perception(p: &pb::PerceptionSettings, field: &str) -> Result<Perception> {
+    if !(p.ambient.is_finite() && p.ambient >= 0.0) {
+        return Err(EngineError::invalid(
+            format!("{field}.ambient"),
+            format!("must be finite and ≥ 0, got {}", p.ambient),
+        ));
+    }
+    if !(p.tau.is_finite() && p.tau >= 0.0) {
+        return Err(EngineError::invalid(
+            format!("{field}.tau"),
+            format!("must be finite and ≥ 0, got {}", p.tau),
+        ));
+    }
+    Ok(Perception {
+        lighting_enabled: p.lighting_enabled,
+        ambient: p.ambient,
+        tau: p.tau,
+    })
+}
+
+fn unit_dir(v: Option<&pb::Vec3>, field: &str) -> Result<Vec3> {
+    let d = vec3(v, field)?.ok_or_else(|| EngineError::invalid(field, "is required"))?;
+    if d.length_squared() < 1e-12 {
+        return Err(EngineError::invalid(field, "must be non-zero"));
+    }
+    Ok(d.normalize())
+}
+
+pub fn light(l: &pb::Light, field: &str) -> Result<Light> {
+    if l.name.is_empty() {
+        return Err(EngineError::invalid(format!("{field}.name"), "is required"));
+    }
+    name_field(&l.name, &format!("{field}.name"))?;
+    if !(l.intensity.is_finite() && l.intensity >= 0.0) {
+        return Err(EngineError::invalid(
+            format!("{field}.intensity"),
+            format!("must be finite and ≥ 0, got {}", l.intensity),
+        ));
+    }
+    let colour = vec3(l.color.as_ref(), &format!("{field}.color"))?.unwrap_or(Vec3::ONE);
+    if colour.min_element() < 0.0 {
+        return Err(EngineError::invalid(
+            format!("{field}.color"),
+            "components must be ≥ 0",
+        ));
+    }
+    let kind = match &l.kind {
+        Some(pb::light::Kind::Point(p)) => LightKind::Point {
+            position: vec3(p.position.as_ref(), &format!("{field}.point.position"))?.ok_or_else(
+                || EngineError::invalid(format!("{field}.point.position"), "is required"),
+            )?,
+        },
+        Some(pb::light::Kind::Directional(d)) => LightKind::Directional {
+            direction: unit_dir(
+                d.direction.as_ref(),
+                &format!("{field}.directional.direction"),
+            )?,
+        },
+        Some(pb::light::Kind::Spot(sp)) => {
+            let outer = if sp.outer_cone_deg == 0.0 {
+                45.0
+            } else {
+                sp.outer_cone_deg
+            };
+            if !(outer > 0.0 && outer <= 90.0) {
+                return Err(EngineError::invalid(
+                    format!("{field}.spot.outer_cone_deg"),
+                    "must be in (0, 90]",
+                ));
+            }
+            if !(sp.inner_cone_deg >= 0.0 && sp.inner_cone_deg < outer) {
+                return Err(EngineError::invalid(
+                    format!("{field}.spot.inner_cone_deg"),
+                    "must be in [0, outer_cone_deg)",
+                ));
+            }
+            LightKind::Spot {
+                position: vec3(sp.position.as_ref(), &format!("{field}.spot.position"))?
+                    .ok_or_else(|| {
+                        EngineError::invalid(format!("{field}.spot.position"), "is required")
+                    })?,
+                direction: unit_dir(sp.direction.as_ref(), &format!("{field}.spot.direction"))?,
+                inner_cone: sp.inner_cone_deg.to_radians(),
+                outer_cone: outer.to_radians(),
+            }
+        }
+        None => {
+            return Err(EngineError::invalid(
+                format!("{field}.kind"),
+                "set point, directional or spot",
+            ))
+        }
+    };
+    Ok(Light {
+        name: l.name.clone(),
+        kind,
+        intensity: l.intensity * crate::scene::import::rec709_luminance(colour.to_array()),
+        casts_shadows: l.casts_shadows.unwrap_or(true),
+    })
+}
+
+/// Scene changes (an overlay for one request, or a stored update).
+pub fn scene_changes(c: Option<&pb::SceneChanges>, field: &str) -> Result<SceneChanges> {
+    let Some(c) = c else {
+        return Ok(SceneChanges::default());
+    };
+    let node_overrides = c
+        .node_transforms
+        .iter()
+        .enumerate()
+        .map(|(k, n)| {
+            let f = format!("{field}.node_transforms[{k}]");
+            if n.node.is_empty() {
+                return Err(EngineError::invalid(format!("{f}.node"), "is required"));
+            }
+            name_field(&n.node, &format!("{f}.node"))?;
+            Ok(NodeOverride {
+                node: n.node.clone(),
+                transform: n
+                    .transform
+                    .as_ref()
+                    .map(|t| transform(t, &format!("{f}.transform")))
+                    .transpose()?,
+                hidden: n.hidden,
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    if c.lights_set.len() > MAX_LIGHTS {
+        return Err(EngineError::invalid(
+            format!("{field}.lights_set"),
+            format!("at most {MAX_LIGHTS} lights"),
+        ));
+    }
+    let lights_set = c
+        .lights_set
+        .iter()
+        .enumerate()
+        .map(|(k, l)| light(l, &format!("{field}.lights_set[{k}]")))
+        .collect::<Result<Vec<_>>>()?;
+    Ok(SceneChanges {
+        node_overrides,
+        lights_removed: c.lights_removed.clone(),
+        lights_set,
+        perception: c
+            .perception
+            .as_ref()
+            .map(|p| perception(p, &format!("{field}.perception")))
+            .transpose()?,
+        character_root: c
+            .character_root
+            .as_ref()
+            .map(|t| transform(t, &format!("{field}.character_root")))
+            .transpose()?,
+    })
 }
 
 /// The previous frame's perceived-label mask (format: perception.proto) as scene part
@@ -303,10 +472,15 @@ pub fn previous_mask(
         ));
     }
     let table: Vec<Option<crate::trace::PartId>> = if mask_parts.is_empty() {
-        (0..scene.parts.len()).map(|k| Some(crate::trace::PART_FIRST + k as u16)).collect()
+        (0..scene.parts.len())
+            .map(|k| Some(crate::trace::PART_FIRST + k as u16))
+            .collect()
     } else {
         if mask_parts.len() > 255 {
-            return Err(EngineError::invalid("previous_mask_parts", "at most 255 parts"));
+            return Err(EngineError::invalid(
+                "previous_mask_parts",
+                "at most 255 parts",
+            ));
         }
         mask_parts.iter().map(|p| scene.part_id(p)).collect()
     };
@@ -319,7 +493,10 @@ pub fn previous_mask(
                 Some(id) => Ok(id.unwrap_or(crate::trace::PART_BACKGROUND)),
                 None => Err(EngineError::invalid(
                     "previous_mask",
-                    format!("byte {k} holds label {l} but the part table has {} parts", table.len()),
+                    format!(
+                        "byte {k} holds label {l} but the part table has {} parts",
+                        table.len()
+                    ),
                 )),
             },
         })
@@ -332,6 +509,12 @@ pub fn previous_mask(
 pub fn label_mask(parts: &[crate::trace::PartId]) -> Vec<u8> {
     parts
         .iter()
-        .map(|&p| if p >= crate::trace::PART_FIRST { (p - crate::trace::PART_FIRST + 1) as u8 } else { 0 })
+        .map(|&p| {
+            if p >= crate::trace::PART_FIRST {
+                (p - crate::trace::PART_FIRST + 1) as u8
+            } else {
+                0
+            }
+        })
         .collect()
 }

@@ -1,9 +1,12 @@
 //! Engine data → the descriptive proto messages (SceneInfo, AssetInfo).
-use super::state::{SceneEntry, State};
+use super::state::State;
 use crate::rig::Transform;
+use crate::rig::{Clip, Skeleton};
 use crate::scene::library::{AssetFormat, AssetRecord};
-use crate::scene::CharacterModel;
+use crate::scene::Scene;
+use crate::trace::{Light, LightKind};
 use glam::{Quat, Vec3};
+
 use viswarp_proto::v1 as pb;
 
 pub fn pb_vec3(v: Vec3) -> pb::Vec3 {
@@ -31,8 +34,7 @@ fn pb_transform(t: &Transform) -> pb::Transform {
     }
 }
 
-fn joints(ch: &CharacterModel) -> Vec<pb::JointInfo> {
-    let s = &ch.skeleton;
+fn joints(s: &Skeleton) -> Vec<pb::JointInfo> {
     (0..s.len())
         .map(|j| pb::JointInfo {
             name: s.names[j].clone(),
@@ -42,8 +44,8 @@ fn joints(ch: &CharacterModel) -> Vec<pb::JointInfo> {
         .collect()
 }
 
-fn clips(ch: &CharacterModel) -> Vec<pb::ClipInfo> {
-    ch.clips
+fn clips(clips: &[Clip]) -> Vec<pb::ClipInfo> {
+    clips
         .iter()
         .map(|c| {
             let frames = c.tracks.iter().map(|t| t.times.len()).max().unwrap_or(0);
@@ -61,61 +63,51 @@ fn clips(ch: &CharacterModel) -> Vec<pb::ClipInfo> {
         .collect()
 }
 
-pub fn scene_info(e: &SceneEntry) -> pb::SceneInfo {
-    let s = &e.scene;
-    let d = &e.descriptor;
-    let cam = &d.observer;
-    let lights = s
-        .lights
-        .iter()
-        .map(|l| {
-            use crate::trace::LightKind as K;
-            let kind = match l.kind {
-                K::Point { position } => pb::light::Kind::Point(pb::PointLight {
-                    position: Some(pb_vec3(position)),
-                }),
-                K::Directional { direction } => {
-                    pb::light::Kind::Directional(pb::DirectionalLight {
-                        direction: Some(pb_vec3(direction)),
-                    })
-                }
-                K::Spot {
-                    position,
-                    direction,
-                    inner_cone,
-                    outer_cone,
-                } => pb::light::Kind::Spot(pb::SpotLight {
-                    position: Some(pb_vec3(position)),
-                    direction: Some(pb_vec3(direction)),
-                    inner_cone_deg: inner_cone.to_degrees(),
-                    outer_cone_deg: outer_cone.to_degrees(),
-                }),
-            };
-            pb::Light {
-                name: l.name.clone(),
-                kind: Some(kind),
-                intensity: l.intensity,
-                color: Some(pb::Vec3 {
-                    x: 1.0,
-                    y: 1.0,
-                    z: 1.0,
-                }),
-                casts_shadows: Some(l.casts_shadows),
-            }
-        })
-        .collect();
-    let props = d
+pub fn pb_light(l: &Light) -> pb::Light {
+    let kind = match l.kind {
+        LightKind::Point { position } => pb::light::Kind::Point(pb::PointLight {
+            position: Some(pb_vec3(position)),
+        }),
+        LightKind::Directional { direction } => {
+            pb::light::Kind::Directional(pb::DirectionalLight {
+                direction: Some(pb_vec3(direction)),
+            })
+        }
+        LightKind::Spot {
+            position,
+            direction,
+            inner_cone,
+            outer_cone,
+        } => pb::light::Kind::Spot(pb::SpotLight {
+            position: Some(pb_vec3(position)),
+            direction: Some(pb_vec3(direction)),
+            inner_cone_deg: inner_cone.to_degrees(),
+            outer_cone_deg: outer_cone.to_degrees(),
+        }),
+    };
+    pb::Light {
+        name: l.name.clone(),
+        kind: Some(kind),
+        intensity: l.intensity,
+        color: Some(pb::Vec3 {
+            x: 1.0,
+            y: 1.0,
+            z: 1.0,
+        }),
+        casts_shadows: Some(l.casts_shadows),
+    }
+}
+
+pub fn scene_info(s: &Scene) -> pb::SceneInfo {
+    let spec = &s.spec;
+    let cam = &s.default_camera;
+    let props = spec
         .props
         .iter()
-        .zip(&e.prop_asset_ids)
-        .map(|(p, id)| pb::PropAttachment {
-            asset_id: id.clone(),
+        .map(|p| pb::PropAttachment {
+            asset_id: p.asset.id.clone(),
             joint: p.joint.clone(),
-            offset: Some(pb::Transform {
-                translation: Some(pb_vec3(Vec3::from(p.translation))),
-                rotation: Some(pb_quat(Quat::from_array(p.rotation))),
-                scale: None,
-            }),
+            offset: Some(pb_transform(&p.offset)),
             part: p.part.clone(),
             casts_shadows: true,
         })
@@ -124,20 +116,24 @@ pub fn scene_info(e: &SceneEntry) -> pb::SceneInfo {
         id: s.id.clone(),
         name: s.name.clone(),
         description: s.description.clone(),
-        character_asset_id: e.character_asset_id.clone(),
-        environment_asset_ids: e.environment_asset_ids.clone(),
+        character_asset_id: spec.character.id.clone(),
+        environment_asset_ids: spec.environments.iter().map(|e| e.id.clone()).collect(),
         props,
-        lights,
+        lights: s.lights.iter().map(pb_light).collect(),
+        part_tags: spec
+            .part_tags
+            .iter()
+            .map(|(k, v)| pb::PartTag {
+                mesh_or_node_name: k.clone(),
+                part: v.clone(),
+            })
+            .collect(),
         perception: Some(pb::PerceptionSettings {
             lighting_enabled: s.perception.lighting_enabled,
             ambient: s.perception.ambient,
             tau: s.perception.tau,
         }),
-        character_root: Some(pb::Transform {
-            translation: Some(pb_vec3(Vec3::from(d.character_transform.translation))),
-            rotation: Some(pb_quat(Quat::from_array(d.character_transform.rotation))),
-            scale: None,
-        }),
+        character_root: Some(pb_transform(&spec.character_root)),
         default_camera: Some(pb::Camera {
             position: Some(pb_vec3(Vec3::from(cam.position))),
             orientation: Some(pb::camera::Orientation::LookAt(pb::LookAt {
@@ -145,23 +141,29 @@ pub fn scene_info(e: &SceneEntry) -> pb::SceneInfo {
                 up: Some(pb_vec3(Vec3::from(cam.up))),
             })),
             fov_y_deg: cam.fov_y_deg,
-            width_px: super::DEFAULT_RASTER,
-            height_px: super::DEFAULT_RASTER,
+            width_px: cam.width_px,
+            height_px: cam.height_px,
         }),
         ..Default::default()
     };
+    let nodes = spec
+        .environments
+        .iter()
+        .flat_map(|e| e.imported.skeleton.names.iter().cloned())
+        .collect();
     pb::SceneInfo {
         scene: Some(scene),
-        joints: joints(&s.character),
+        joints: joints(&s.character.skeleton),
         parts: s.parts.clone(),
-        clips: clips(&s.character),
+        clips: clips(&s.character.clips),
         triangles: Some(pb::TriangleCounts {
             character: s.character.triangle_count() as u64,
             environment: s.environment.len() as u64,
             props: (s.character_triangle_count() - s.character.triangle_count()) as u64,
         }),
         built_in: s.built_in,
-        nodes: Vec::new(),
+        nodes,
+        revision: spec.revision,
         ..Default::default()
     }
 }
@@ -177,7 +179,7 @@ pub fn format_code(f: AssetFormat) -> i32 {
 
 pub fn asset_info(a: &AssetRecord) -> pb::AssetInfo {
     let format = format_code(a.format);
-    let (joints, parts, clips, skinned) = match &a.character {
+    let (parts, skinned) = match &a.character {
         Some(ch) => {
             let skinned = ch
                 .meshes
@@ -185,10 +187,11 @@ pub fn asset_info(a: &AssetRecord) -> pb::AssetInfo {
                 .filter(|m| matches!(m.bind, crate::scene::MeshBind::Skinned(_)))
                 .map(|m| m.triangles.len() as u64)
                 .sum();
-            (joints(ch), ch.part_names(), clips(ch), skinned)
+            (ch.part_names(), skinned)
         }
-        None => (Vec::new(), Vec::new(), Vec::new(), 0),
+        None => (Vec::new(), 0),
     };
+    let (joints, clips) = (joints(&a.imported.skeleton), clips(&a.imported.clips));
     pb::AssetInfo {
         id: a.id.clone(),
         name: a.name.clone(),
@@ -207,7 +210,7 @@ pub fn asset_info(a: &AssetRecord) -> pb::AssetInfo {
 }
 
 /// SceneInfo of every stored scene that `keep` accepts, in store order.
-pub fn scene_infos(state: &State, keep: impl Fn(&SceneEntry) -> bool) -> Vec<pb::SceneInfo> {
+pub fn scene_infos(state: &State, keep: impl Fn(&Scene) -> bool) -> Vec<pb::SceneInfo> {
     let scenes = state.scenes.read().expect("scene lock");
     scenes
         .iter()

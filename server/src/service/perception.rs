@@ -3,7 +3,7 @@ use super::convert;
 use super::state::State;
 use crate::error::{EngineError, Result};
 use crate::eval::{evaluate, Evaluation};
-use crate::scene::Scene;
+use crate::scene::{Scene, SceneChanges};
 use crate::trace::{
     trace_samples, Camera, PartMask, SampleBuffer, PART_BACKGROUND, PART_ENVIRONMENT, PART_FIRST,
 };
@@ -62,6 +62,15 @@ async fn run_blocking<T: Send + 'static>(
     tokio::task::spawn_blocking(f)
         .await
         .map_err(|e| Status::internal(format!("evaluation task failed: {e}")))
+}
+
+/// The stored scene with a request's changes laid over it (for that request only).
+fn with_changes(scene: Arc<Scene>, changes: &SceneChanges) -> Result<Arc<Scene>> {
+    if changes.is_empty() {
+        Ok(scene)
+    } else {
+        Ok(Arc::new(scene.with_changes(changes, "scene_changes")?))
+    }
 }
 
 /// A distinct, stable colour per part index (golden-ratio hue walk).
@@ -152,22 +161,27 @@ impl PerceptionService for Perception {
         request: Request<pb::EstimateFeaturesRequest>,
     ) -> Result<Response<pb::EstimateFeaturesResponse>, Status> {
         let req = request.into_inner();
-        let entry = self.state.scene(&req.scene_id, "scene_id")?;
-        let scene = entry.scene.clone();
+        let scene = self.state.scene(&req.scene_id, "scene_id")?;
         let camera = camera_or_default(&scene, req.camera.as_ref())?;
         let locals = convert::pose(&scene, req.pose.as_ref(), "pose")?;
         let features = convert::features(&scene, &req.features, "features")?;
-        convert::scene_changes_unsupported(req.scene_changes.as_ref(), "scene_changes")?;
-        let previous =
-            convert::previous_mask(&scene, &req.previous_mask, &req.previous_mask_parts, &camera)?;
+        let changes = convert::scene_changes(req.scene_changes.as_ref(), "scene_changes")?;
+        let previous = convert::previous_mask(
+            &scene,
+            &req.previous_mask,
+            &req.previous_mask_parts,
+            &camera,
+        )?;
         let queries: Vec<_> = features.iter().map(|f| f.query).collect();
         let return_mask = req.return_mask;
+        let parts = scene.parts.clone();
         let (eval, mask) = run_blocking(&self.state, move || {
+            let scene = with_changes(scene, &changes)?;
             let eval = evaluate(&scene, &locals, &camera, &queries, previous.as_deref());
             let mask = return_mask.then(|| convert::label_mask(&eval.samples.perceived_parts()));
-            (eval, mask)
+            Ok::<_, EngineError>((eval, mask))
         })
-        .await?;
+        .await??;
         let values = features
             .into_iter()
             .zip(&eval.values)
@@ -187,7 +201,7 @@ impl PerceptionService for Perception {
             shadow_rays: eval.stats.shadow_rays,
             width_px: camera.width,
             height_px: camera.height,
-            mask_parts: if mask.is_some() { entry.scene.parts.clone() } else { Vec::new() },
+            mask_parts: if mask.is_some() { parts } else { Vec::new() },
             perceived_mask: mask.unwrap_or_default(),
         }))
     }
@@ -197,11 +211,10 @@ impl PerceptionService for Perception {
         request: Request<pb::RenderRequest>,
     ) -> Result<Response<pb::RenderResponse>, Status> {
         let req = request.into_inner();
-        let entry = self.state.scene(&req.scene_id, "scene_id")?;
-        let scene = entry.scene.clone();
+        let scene = self.state.scene(&req.scene_id, "scene_id")?;
         let camera = camera_or_default(&scene, req.camera.as_ref())?;
         let locals = convert::pose(&scene, req.pose.as_ref(), "pose")?;
-        convert::scene_changes_unsupported(req.scene_changes.as_ref(), "scene_changes")?;
+        let changes = convert::scene_changes(req.scene_changes.as_ref(), "scene_changes")?;
         let mask = if req.parts.is_empty() {
             (0..scene.parts.len())
                 .map(|k| PART_FIRST + k as u16)
@@ -247,6 +260,7 @@ impl PerceptionService for Perception {
             .collect();
         let (images, ms) = run_blocking(&self.state, move || {
             let t0 = std::time::Instant::now();
+            let scene = with_changes(scene, &changes)?;
             let character = scene.pose_character(&locals);
             let mut samples = SampleBuffer::default();
             trace_samples(
@@ -258,12 +272,12 @@ impl PerceptionService for Perception {
                 true,
                 &mut samples,
             );
-            (
+            Ok::<_, EngineError>((
                 render_layers(&samples, &mask, &layers),
                 t0.elapsed().as_secs_f64() * 1e3,
-            )
+            ))
         })
-        .await?;
+        .await??;
         Ok(Response::new(pb::RenderResponse {
             images,
             legend,

@@ -2,53 +2,38 @@
 //! semaphore that bounds concurrent evaluations.
 use crate::error::{EngineError, Result};
 use crate::scene::library::AssetLibrary;
-use crate::scene::{Scene, SceneDescriptor};
+use crate::scene::Scene;
+use std::sync::atomic::AtomicU64;
 use std::sync::{Arc, RwLock};
 use tokio::sync::Semaphore;
 
-/// A stored scene with the descriptor and asset ids it was built from.
-pub struct SceneEntry {
-    pub scene: Arc<Scene>,
-    pub descriptor: SceneDescriptor,
-    pub character_asset_id: String,
-    pub environment_asset_ids: Vec<String>,
-    pub prop_asset_ids: Vec<String>,
-}
+/// Scenes a client may create.
+pub const MAX_USER_SCENES: usize = 256;
+/// Assets a client may upload.
+pub const MAX_USER_ASSETS: usize = 256;
 
 pub struct State {
     pub assets: RwLock<AssetLibrary>,
-    pub scenes: RwLock<Vec<Arc<SceneEntry>>>,
+    /// Built-ins first, then user scenes in creation order.
+    pub scenes: RwLock<Vec<Arc<Scene>>>,
     pub evaluations: Arc<Semaphore>,
+    /// Counter behind generated `scene-<n>` ids.
+    pub next_scene_id: AtomicU64,
 }
 
 impl State {
     /// Loads the built-in assets and scenes (each static BVH is built here, once).
     pub fn with_builtins(max_concurrent_evaluations: usize) -> Result<State> {
         let (lib, scenes) = AssetLibrary::with_builtins()?;
-        let descs: Vec<SceneDescriptor> = serde_json::from_str(crate::scene::builtin::SCENES_JSON)
-            .map_err(|e| EngineError::Import(format!("built-in scenes.json: {e}")))?;
-        let id_of = |name: &str| lib.get(name).map(|a| a.id.clone()).unwrap_or_default();
-        let entries = scenes
-            .into_iter()
-            .zip(descs)
-            .map(|(scene, d)| {
-                Arc::new(SceneEntry {
-                    character_asset_id: id_of(&d.character),
-                    environment_asset_ids: d.environment.iter().map(|e| id_of(e)).collect(),
-                    prop_asset_ids: d.props.iter().map(|p| id_of(&p.asset)).collect(),
-                    scene: Arc::new(scene),
-                    descriptor: d,
-                })
-            })
-            .collect();
         Ok(State {
             assets: RwLock::new(lib),
-            scenes: RwLock::new(entries),
+            scenes: RwLock::new(scenes.into_iter().map(Arc::new).collect()),
             evaluations: Arc::new(Semaphore::new(max_concurrent_evaluations)),
+            next_scene_id: AtomicU64::new(0),
         })
     }
 
-    pub fn scene(&self, id: &str, field: &str) -> Result<Arc<SceneEntry>> {
+    pub fn scene(&self, id: &str, field: &str) -> Result<Arc<Scene>> {
         if id.is_empty() {
             return Err(EngineError::invalid(field, "is required"));
         }
@@ -56,7 +41,7 @@ impl State {
             .read()
             .expect("scene lock")
             .iter()
-            .find(|s| s.scene.id == id)
+            .find(|s| s.id == id)
             .cloned()
             .ok_or_else(|| EngineError::not_found(field, format!("scene '{id}' not found")))
     }

@@ -13,6 +13,9 @@ impl From<EngineError> for Status {
             }
             EngineError::NotFound { .. } => Status::not_found(e.to_string()),
             EngineError::Unimplemented(_) => Status::unimplemented(e.to_string()),
+            EngineError::AlreadyExists { .. } => Status::already_exists(e.to_string()),
+            EngineError::FailedPrecondition(_) => Status::failed_precondition(e.to_string()),
+            EngineError::ResourceExhausted(_) => Status::resource_exhausted(e.to_string()),
             EngineError::Import(_) => Status::invalid_argument(e.to_string()),
         }
     }

@@ -79,7 +79,13 @@ impl SampleBuffer {
         self.part
             .iter()
             .zip(&self.lit)
-            .map(|(&p, &lit)| if lit && p >= super::PART_FIRST { p } else { PART_BACKGROUND })
+            .map(|(&p, &lit)| {
+                if lit && p >= super::PART_FIRST {
+                    p
+                } else {
+                    PART_BACKGROUND
+                }
+            })
             .collect()
     }
 

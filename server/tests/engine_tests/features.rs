@@ -62,7 +62,12 @@ fn feature(kind: FeatureKind, s: &SampleBuffer, mask: &PartMask) -> f64 {
     feature_with(kind, s, mask, None)
 }
 
-fn feature_with(kind: FeatureKind, s: &SampleBuffer, mask: &PartMask, previous: Option<&[u16]>) -> f64 {
+fn feature_with(
+    kind: FeatureKind,
+    s: &SampleBuffer,
+    mask: &PartMask,
+    previous: Option<&[u16]>,
+) -> f64 {
     feature_for(kind)
         .unwrap()
         .evaluate(&FeatureInput {
@@ -88,15 +93,25 @@ fn motion_coverage_of_a_quad_moved_by_known_pixels() {
         let d = shift as f32 * px;
         let after = samples(&quad(x0 + d, x1 + d, y0, y1), &cam);
         let cols_after = inside(side, 1.0, x0 + d, x1 + d, false);
-        let sym = cols_before.iter().filter(|c| !cols_after.contains(c)).count()
-            + cols_after.iter().filter(|c| !cols_before.contains(c)).count();
+        let sym = cols_before
+            .iter()
+            .filter(|c| !cols_after.contains(c))
+            .count()
+            + cols_after
+                .iter()
+                .filter(|c| !cols_before.contains(c))
+                .count();
         let exact = (sym * rows) as f64 / (side * side) as f64;
         let prev = before.perceived_parts();
         let mc = feature_with(FeatureKind::MotionCoverage, &after, &mask, Some(&prev));
         println!("shift {shift} px: motion coverage {mc:.6}, exact {exact:.6}");
         assert_eq!(mc, exact, "shift {shift}");
         if shift > 0 && shift < 100 {
-            assert_eq!(sym, 2 * shift as usize, "a shift of {shift} px changes 2·{shift} columns");
+            assert_eq!(
+                sym,
+                2 * shift as usize,
+                "a shift of {shift} px changes 2·{shift} columns"
+            );
         }
     }
     // Without a previous mask, M_{t−1} = ∅ and motion coverage equals coverage.
