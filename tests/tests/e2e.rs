@@ -922,3 +922,69 @@ fn uploads_are_checked_and_bvh_clips_import() {
         assert!((a.clips[0].duration_s - 25.23).abs() < 0.01);
     });
 }
+
+#[test]
+fn a_third_party_character_gets_parts_and_a_default_camera() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/cesiumman-khronos-ccby/CesiumMan.glb"
+    );
+    let Ok(bytes) = std::fs::read(path) else {
+        println!("skipping: {path} not found");
+        return;
+    };
+    let server = ServerProcess::start().unwrap();
+    rt().block_on(async {
+        let client = server.client().await.unwrap();
+        let id = client
+            .upload_asset("CesiumMan.glb", pb::AssetFormat::Glb, bytes)
+            .await
+            .unwrap()
+            .asset
+            .unwrap()
+            .id;
+        let info = client
+            .create_scene(pb::CreateSceneRequest {
+                scene: Some(pb::Scene {
+                    id: "cesium".into(),
+                    character_asset_id: id,
+                    environment_asset_ids: vec!["builtin:env_open_room.glb".into()],
+                    ..Default::default()
+                }),
+                copy_from_scene_id: String::new(),
+            })
+            .await
+            .unwrap();
+        println!("CesiumMan parts: {:?}", info.parts);
+        let parts: Vec<&str> = info.parts.iter().map(|s| s.as_str()).collect();
+        for p in ["head", "torso", "hand_l", "hand_r", "leg_l", "leg_r"] {
+            assert!(parts.contains(&p), "{p} in {parts:?}");
+        }
+        // Default camera (unset in the request) looks at the character from +Z.
+        let r = client
+            .estimate_features(pb::EstimateFeaturesRequest {
+                scene_id: "cesium".into(),
+                features: ["head", "torso", "leg_l"]
+                    .iter()
+                    .map(|p| feature(pb::FeatureKind::Coverage, &[p]))
+                    .collect(),
+                ..Default::default()
+            })
+            .await
+            .unwrap();
+        let render = client
+            .render(pb::RenderRequest {
+                scene_id: "cesium".into(),
+                layers: vec![pb::RenderLayer::PartIds as i32],
+                ..Default::default()
+            })
+            .await
+            .unwrap();
+        if let Ok(dir) = std::env::var("VISWARP_TEST_OUT") {
+            std::fs::write(format!("{dir}/cesium_part_ids.png"), &render.images[0].png).unwrap();
+        }
+        let px: Vec<u64> = r.values.iter().map(|v| v.perceived_pixels).collect();
+        println!("CesiumMan coverage px (head, torso, leg_l): {px:?}");
+        assert!(px.iter().all(|&n| n > 20), "{px:?}");
+    });
+}

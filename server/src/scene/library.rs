@@ -113,7 +113,8 @@ pub fn import_bvh(name: &str, text: &str, options: ImportOptions) -> Result<Impo
     let scale = options
         .unit_scale_m
         .unwrap_or_else(|| motion.guess_unit_scale());
-    let clip_name = name.trim_end_matches(".bvh").trim_end_matches(".BVH");
+    let file = name.rsplit(['/', '\\']).next().unwrap_or(name);
+    let clip_name = file.trim_end_matches(".bvh").trim_end_matches(".BVH");
     let asset = ImportedAsset {
         skeleton: motion.skeleton_scaled(scale),
         inverse_bind: vec![glam::Mat4::IDENTITY; motion.skeleton.len()],

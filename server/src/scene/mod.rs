@@ -16,5 +16,7 @@ mod spec;
 pub use descriptor::{
     CameraDescriptor, LightingDescriptor, PropDescriptor, SceneDescriptor, TransformDescriptor,
 };
-pub use model::{CharacterMesh, CharacterModel, MeshBind, PoseTimes, Prop, Scene, StaticModel};
+pub use model::{
+    CharacterMesh, CharacterModel, MeshBind, PoseTimes, Prop, Scene, StaticModel, PART_VOCABULARY,
+};
 pub use spec::{NodeOverride, PropSpec, SceneChanges, SceneSpec, MAX_LIGHTS};

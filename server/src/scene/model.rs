@@ -1,6 +1,7 @@
 //! Runtime scene data built from imported assets.
-use super::import::{Binding, ImportedAsset, LightKind as ImportedLightKind};
+use super::import::{Binding, ImportedAsset, LightKind as ImportedLightKind, MeshInstance};
 use super::library::AssetRecord;
+use super::roles::{find_roles, Role, RoleMap, Side};
 use super::spec::{NodeOverride, SceneChanges, SceneSpec, MAX_ENVIRONMENTS, MAX_PROPS};
 use super::CameraDescriptor;
 use crate::error::{EngineError, Result};
@@ -42,8 +43,12 @@ pub struct CharacterMesh {
     pub name: String,
     /// The node that instantiates the mesh.
     pub node: String,
-    /// Tag from the asset alone (`extras.part`, else the mesh name).
-    pub part: String,
+    /// Tag from the asset alone: `extras.part`, else a mesh, node or material name
+    /// that is one of [`PART_VOCABULARY`].
+    pub asset_tag: Option<String>,
+    /// Skinned meshes: per triangle, the joint with the largest summed skin weight
+    /// over its three vertices (empty for rigid meshes).
+    pub dominant_joint: Vec<u16>,
     pub bind: MeshBind,
     pub triangles: Vec<[u32; 3]>,
     pub albedo: f32,
@@ -67,10 +72,65 @@ pub struct CharacterModel {
     pub root_joint: usize,
     pub meshes: Vec<CharacterMesh>,
     pub clips: Vec<Clip>,
+    /// Humanoid roles, when the skeleton has them.
+    pub roles: Option<RoleMap>,
+    /// Per joint, the part its role implies (inherited down the hierarchy).
+    pub joint_part: Vec<Option<&'static str>>,
+}
+
+/// Part tags with a fixed meaning: the humanoid parts of the role rule.
+pub const PART_VOCABULARY: [&str; 10] = [
+    "head",
+    "torso",
+    "upper_arm_l",
+    "upper_arm_r",
+    "forearm_l",
+    "forearm_r",
+    "hand_l",
+    "hand_r",
+    "leg_l",
+    "leg_r",
+];
+
+fn role_part(role: Role) -> &'static str {
+    use Side::{Left, Right};
+    match role {
+        Role::Hips | Role::Spine | Role::Clavicle(_) => "torso",
+        Role::Neck | Role::Head => "head",
+        Role::UpperArm(Left) => "upper_arm_l",
+        Role::UpperArm(Right) => "upper_arm_r",
+        Role::Forearm(Left) => "forearm_l",
+        Role::Forearm(Right) => "forearm_r",
+        Role::Hand(Left) => "hand_l",
+        Role::Hand(Right) => "hand_r",
+        Role::UpperLeg(Left) | Role::LowerLeg(Left) | Role::Foot(Left) => "leg_l",
+        Role::UpperLeg(Right) | Role::LowerLeg(Right) | Role::Foot(Right) => "leg_r",
+    }
+}
+
+/// Each joint's part: its own role's, else its parent's (fingers → hand, toes → leg);
+/// joints above the hips count as torso. Without roles, none.
+fn joint_parts(skeleton: &Skeleton, roles: Option<&RoleMap>) -> Vec<Option<&'static str>> {
+    let Some(roles) = roles else {
+        return vec![None; skeleton.len()];
+    };
+    let mut out: Vec<Option<&'static str>> = vec![None; skeleton.len()];
+    for j in 0..skeleton.len() {
+        out[j] = roles
+            .role_of(j)
+            .map(role_part)
+            .or_else(|| skeleton.parents[j].and_then(|p| out[p]));
+    }
+    for j in 0..skeleton.len() {
+        if out[j].is_none() && !skeleton.is_descendant(j, roles.hips) {
+            out[j] = Some("torso");
+        }
+    }
+    out
 }
 
 impl CharacterModel {
-    /// Part tags: the mesh's `extras.part`, else the mesh name.
+    /// Imports the character and finds its humanoid roles (used by the part rule).
     pub fn from_imported(asset: &ImportedAsset) -> Result<CharacterModel> {
         if asset.meshes.is_empty() {
             return Err(EngineError::Import("the character has no meshes".into()));
@@ -78,32 +138,119 @@ impl CharacterModel {
         let meshes = asset
             .meshes
             .iter()
-            .map(|m| CharacterMesh {
-                name: m.mesh_name.clone(),
-                node: m.node_name.clone(),
-                part: m.extras_part.clone().unwrap_or_else(|| m.mesh_name.clone()),
-                bind: match &m.binding {
-                    Binding::Skinned { joints, weights } => MeshBind::Skinned(SkinnedMesh {
-                        positions: m.positions.clone(),
-                        joints: joints.clone(),
-                        weights: weights.clone(),
-                    }),
-                    Binding::Rigid { joint } => MeshBind::Rigid {
-                        joint: *joint,
-                        positions: m.positions.clone(),
+            .map(|m| {
+                let vocab = |n: &str| {
+                    PART_VOCABULARY
+                        .iter()
+                        .find(|v| v.eq_ignore_ascii_case(n))
+                        .map(|v| v.to_string())
+                };
+                let asset_tag = m
+                    .extras_part
+                    .clone()
+                    .or_else(|| vocab(&m.mesh_name))
+                    .or_else(|| vocab(&m.node_name))
+                    .or_else(|| vocab(&m.material_name));
+                let dominant_joint = match &m.binding {
+                    Binding::Skinned { joints, weights } => m
+                        .triangles
+                        .iter()
+                        .map(|t| {
+                            let mut acc: [(u16, f32); 12] = [(0, 0.0); 12];
+                            let mut n = 0;
+                            for &v in t {
+                                for k in 0..4 {
+                                    let (j, w) = (joints[v as usize][k], weights[v as usize][k]);
+                                    if w <= 0.0 {
+                                        continue;
+                                    }
+                                    match acc[..n].iter_mut().find(|(aj, _)| *aj == j) {
+                                        Some(e) => e.1 += w,
+                                        None => {
+                                            acc[n] = (j, w);
+                                            n += 1;
+                                        }
+                                    }
+                                }
+                            }
+                            // Ties go to the lower joint index, so the choice is stable.
+                            acc[..n]
+                                .iter()
+                                .fold((0u16, f32::MIN), |b, &(j, w)| {
+                                    if w > b.1 || (w == b.1 && j < b.0) {
+                                        (j, w)
+                                    } else {
+                                        b
+                                    }
+                                })
+                                .0
+                        })
+                        .collect(),
+                    Binding::Rigid { .. } => Vec::new(),
+                };
+                CharacterMesh {
+                    name: m.mesh_name.clone(),
+                    node: m.node_name.clone(),
+                    asset_tag,
+                    dominant_joint,
+                    bind: match &m.binding {
+                        Binding::Skinned { joints, weights } => MeshBind::Skinned(SkinnedMesh {
+                            positions: m.positions.clone(),
+                            joints: joints.clone(),
+                            weights: weights.clone(),
+                        }),
+                        Binding::Rigid { joint } => MeshBind::Rigid {
+                            joint: *joint,
+                            positions: m.positions.clone(),
+                        },
                     },
-                },
-                triangles: m.triangles.clone(),
-                albedo: m.albedo,
+                    triangles: m.triangles.clone(),
+                    albedo: m.albedo,
+                }
             })
             .collect();
+        let candidates = (!asset.skin_joints.is_empty()).then_some(&asset.skin_joints[..]);
+        let roles = find_roles(&asset.skeleton, candidates, &[]).ok();
+        let joint_part = joint_parts(&asset.skeleton, roles.as_ref());
         Ok(CharacterModel {
             skeleton: asset.skeleton.clone(),
             inverse_bind: asset.inverse_bind.clone(),
             root_joint: asset.skin_joints.first().copied().unwrap_or(0),
             meshes,
             clips: asset.clips.clone(),
+            roles,
+            joint_part,
         })
+    }
+
+    /// The part of every triangle, mesh after mesh (DESIGN.md §2): the explicit tag map
+    /// (by mesh, then node name), else the asset's own tag, else for skinned meshes the
+    /// role part of the joint with the largest summed skin weight, for rigid meshes the
+    /// role part of their joint, else the mesh name.
+    pub fn triangle_tags<'a>(&'a self, tags: &'a [(String, String)]) -> Vec<&'a str> {
+        let mut out = Vec::with_capacity(self.triangle_count());
+        for m in &self.meshes {
+            let fixed = tags
+                .iter()
+                .find(|(k, _)| *k == m.name)
+                .or_else(|| tags.iter().find(|(k, _)| *k == m.node))
+                .map(|(_, v)| v.as_str())
+                .or(m.asset_tag.as_deref());
+            let n = m.triangles.len();
+            match (fixed, &m.bind) {
+                (Some(t), _) => out.extend(std::iter::repeat_n(t, n)),
+                (None, MeshBind::Skinned(_)) => out.extend(
+                    m.dominant_joint
+                        .iter()
+                        .map(|&j| self.joint_part[j as usize].unwrap_or(m.name.as_str())),
+                ),
+                (None, MeshBind::Rigid { joint, .. }) => out.extend(std::iter::repeat_n(
+                    self.joint_part[*joint].unwrap_or(m.name.as_str()),
+                    n,
+                )),
+            }
+        }
+        out
     }
 
     pub fn triangle_count(&self) -> usize {
@@ -114,14 +261,15 @@ impl CharacterModel {
         self.clips.iter().find(|c| c.name == name)
     }
 
-    /// Part names in first-seen mesh order, without repeats.
+    /// The character's own part names (no scene tags), sorted.
     pub fn part_names(&self) -> Vec<String> {
-        let mut out: Vec<String> = Vec::new();
-        for m in &self.meshes {
-            if !out.contains(&m.part) {
-                out.push(m.part.clone());
-            }
-        }
+        let mut out: Vec<String> = self
+            .triangle_tags(&[])
+            .into_iter()
+            .map(str::to_owned)
+            .collect();
+        out.sort();
+        out.dedup();
         out
     }
 }
@@ -136,8 +284,35 @@ pub struct StaticModel {
     pub lights: Vec<Light>,
 }
 
+/// A mesh's vertices in the asset's world space for joint matrices `model`: rigid
+/// meshes follow their joint, skinned ones are skinned (at rest, their bind pose).
+fn world_positions(asset: &ImportedAsset, model: &[Mat4], mesh: &MeshInstance) -> Vec<Vec3> {
+    match &mesh.binding {
+        Binding::Rigid { joint } => mesh
+            .positions
+            .iter()
+            .map(|p| model[*joint].transform_point3(*p))
+            .collect(),
+        Binding::Skinned { joints, weights } => {
+            let skin: Vec<Mat4> = model
+                .iter()
+                .zip(&asset.inverse_bind)
+                .map(|(m, ib)| *m * *ib)
+                .collect();
+            let skinned = SkinnedMesh {
+                positions: mesh.positions.clone(),
+                joints: joints.clone(),
+                weights: weights.clone(),
+            };
+            let mut out = vec![Vec3::ZERO; mesh.positions.len()];
+            skin_positions(&skinned, &skin, &mut out);
+            out
+        }
+    }
+}
+
 impl StaticModel {
-    /// Bakes every mesh at its rest placement; skinned meshes at their bind pose.
+    /// Bakes every mesh at its rest placement (skinned meshes skinned at rest).
     pub fn from_imported(asset: &ImportedAsset) -> StaticModel {
         let mut model = vec![Mat4::IDENTITY; asset.skeleton.len()];
         local_to_model(
@@ -150,12 +325,7 @@ impl StaticModel {
         let mut out = StaticModel::default();
         for m in &asset.meshes {
             let base = out.positions.len() as u32;
-            let xf = match m.binding {
-                Binding::Rigid { joint } => model[joint],
-                Binding::Skinned { .. } => Mat4::IDENTITY,
-            };
-            out.positions
-                .extend(m.positions.iter().map(|p| xf.transform_point3(*p)));
+            out.positions.extend(world_positions(asset, &model, m));
             out.triangles
                 .extend(m.triangles.iter().map(|t| t.map(|i| i + base)));
             out.albedo
@@ -228,19 +398,9 @@ pub struct Scene {
     pub default_camera: CameraDescriptor,
     /// What the scene was built from.
     pub spec: SceneSpec,
-    /// Per character mesh, the part id of its triangles.
-    mesh_part: Vec<PartId>,
+    /// Part id of every character triangle, mesh after mesh.
+    triangle_part: Vec<PartId>,
     prop_part: Vec<PartId>,
-}
-
-/// The part tag of a character mesh: the explicit map (by mesh, then node name), else
-/// the mesh's `extras.part`, else its name.
-fn mesh_tag<'a>(mesh: &'a CharacterMesh, tags: &'a [(String, String)]) -> &'a str {
-    tags.iter()
-        .find(|(k, _)| *k == mesh.name)
-        .or_else(|| tags.iter().find(|(k, _)| *k == mesh.node))
-        .map(|(_, v)| v.as_str())
-        .unwrap_or(&mesh.part)
 }
 
 /// Bakes every environment asset's meshes into world space, with node overrides
@@ -302,15 +462,17 @@ fn bake_environment(envs: &[Arc<AssetRecord>], overrides: &[NodeOverride]) -> Re
         let mut model = vec![Mat4::IDENTITY; skel.len()];
         local_to_model(skel, Mat4::IDENTITY, &locals, 0, &mut model);
         for m in &asset.meshes {
-            let (joint, xf) = match m.binding {
-                Binding::Rigid { joint } => (joint, model[joint]),
-                Binding::Skinned { .. } => (0, Mat4::IDENTITY),
+            let joint = match m.binding {
+                Binding::Rigid { joint } => joint,
+                // A skinned mesh is as hidden as the node that instantiates it.
+                Binding::Skinned { .. } => skel.find(&m.node_name).unwrap_or(0),
             };
             if hidden[joint] {
                 continue;
             }
+            let world = world_positions(asset, &model, m);
             tris.extend(m.triangles.iter().map(|t| {
-                let v = |i: u32| Vec3A::from(xf.transform_point3(m.positions[i as usize]));
+                let v = |i: u32| Vec3A::from(world[i as usize]);
                 Triangle {
                     v0: v(t[0]),
                     v1: v(t[1]),
@@ -350,13 +512,10 @@ impl Scene {
                 format!("at most {MAX_ENVIRONMENTS} environment assets"),
             ));
         }
-        let mut parts: Vec<String> = Vec::new();
-        for m in &character.meshes {
-            let tag = mesh_tag(m, &spec.part_tags);
-            if !parts.iter().any(|p| p == tag) {
-                parts.push(tag.to_owned());
-            }
-        }
+        let tags = character.triangle_tags(&spec.part_tags);
+        let mut parts: Vec<String> = tags.iter().map(|t| t.to_string()).collect();
+        parts.sort();
+        parts.dedup();
         let mut props = Vec::new();
         for (k, p) in spec.props.iter().enumerate() {
             let joint = character.skeleton.find(&p.joint).ok_or_else(|| {
@@ -388,11 +547,7 @@ impl Scene {
         }
         let id_of =
             |name: &str| PART_FIRST + parts.iter().position(|p| p == name).unwrap() as PartId;
-        let mesh_part = character
-            .meshes
-            .iter()
-            .map(|m| id_of(mesh_tag(m, &spec.part_tags)))
-            .collect();
+        let triangle_part = tags.iter().map(|t| id_of(t)).collect();
         let prop_part = props.iter().map(|p| id_of(&p.part)).collect();
         let environment = match environment {
             Some(e) => e,
@@ -412,7 +567,7 @@ impl Scene {
             parts,
             default_camera: spec.default_camera.clone(),
             spec,
-            mesh_part,
+            triangle_part,
             prop_part,
         })
     }
@@ -481,7 +636,7 @@ impl Scene {
         let mut part = Vec::with_capacity(n);
         let mut albedo = Vec::with_capacity(n);
         let mut scratch: Vec<Vec3> = Vec::new();
-        for (mesh, &pid) in self.character.meshes.iter().zip(&self.mesh_part) {
+        for mesh in &self.character.meshes {
             scratch.clear();
             scratch.resize(mesh.vertex_count(), Vec3::ZERO);
             match &mesh.bind {
@@ -499,9 +654,9 @@ impl Scene {
                     v2: Vec3A::from(scratch[t[2] as usize]),
                 });
             }
-            part.extend(std::iter::repeat_n(pid, mesh.triangles.len()));
             albedo.extend(std::iter::repeat_n(mesh.albedo, mesh.triangles.len()));
         }
+        part.extend_from_slice(&self.triangle_part);
         for (prop, &pid) in self.props.iter().zip(&self.prop_part) {
             let xf = model[prop.joint] * prop.offset;
             tris.extend(prop.model.world_triangles(xf));

@@ -3,5 +3,6 @@
 mod bvh;
 mod exact;
 mod features;
+mod import;
 mod roles;
 mod serve;
