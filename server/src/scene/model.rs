@@ -121,9 +121,9 @@ fn joint_parts(skeleton: &Skeleton, roles: Option<&RoleMap>) -> Vec<Option<&'sta
             .map(role_part)
             .or_else(|| skeleton.parents[j].and_then(|p| out[p]));
     }
-    for j in 0..skeleton.len() {
-        if out[j].is_none() && !skeleton.is_descendant(j, roles.hips) {
-            out[j] = Some("torso");
+    for (j, part) in out.iter_mut().enumerate() {
+        if part.is_none() && !skeleton.is_descendant(j, roles.hips) {
+            *part = Some("torso");
         }
     }
     out
