@@ -6,7 +6,9 @@
 //! lights. Nothing here is used per frame; [`super::model`] turns it into runtime data.
 use crate::error::{EngineError, Result};
 use crate::rig::{Clip, Interpolation, Skeleton, Track, TrackValues, Transform};
+use crate::trace::AlbedoTexture;
 use glam::{Mat4, Quat, Vec3};
+use std::sync::Arc;
 
 /// How a mesh instance follows the skeleton.
 #[derive(Clone, Debug)]
@@ -33,7 +35,71 @@ pub struct MeshInstance {
     pub triangles: Vec<[u32; 3]>,
     /// Rec. 709 luminance of the material's linear base colour factor.
     pub albedo: f32,
+    /// The base colour texture with its UVs, when the material has one.
+    pub texture: Option<MeshTexture>,
     pub binding: Binding,
+}
+
+fn srgb_to_linear(c: u8) -> f32 {
+    let c = c as f32 / 255.0;
+    if c <= 0.04045 {
+        c / 12.92
+    } else {
+        ((c + 0.055) / 1.055).powf(2.4)
+    }
+}
+
+/// Decoded glTF image (sRGB-encoded, 8 bits per channel) times the base colour factor.
+fn albedo_texture(image: &gltf::image::Data, factor: [f32; 3]) -> Result<AlbedoTexture> {
+    use gltf::image::Format;
+    let channels = match image.format {
+        Format::R8 => 1,
+        Format::R8G8 => 2,
+        Format::R8G8B8 => 3,
+        Format::R8G8B8A8 => 4,
+        other => {
+            return Err(import_err(format!(
+                "base colour texture format {other:?} is not supported (8-bit only)"
+            )))
+        }
+    };
+    let n = image.width as usize * image.height as usize;
+    if n == 0 || image.pixels.len() < n * channels {
+        return Err(import_err("base colour texture has no pixels"));
+    }
+    let lut: Vec<f32> = (0..=255u8).map(srgb_to_linear).collect();
+    let luminance = image
+        .pixels
+        .chunks_exact(channels)
+        .take(n)
+        .map(|px| {
+            let (r, g, b) = match channels {
+                1 | 2 => (
+                    lut[px[0] as usize],
+                    lut[px[0] as usize],
+                    lut[px[0] as usize],
+                ),
+                _ => (
+                    lut[px[0] as usize],
+                    lut[px[1] as usize],
+                    lut[px[2] as usize],
+                ),
+            };
+            rec709_luminance([factor[0] * r, factor[1] * g, factor[2] * b])
+        })
+        .collect();
+    Ok(AlbedoTexture {
+        width: image.width,
+        height: image.height,
+        luminance,
+    })
+}
+
+/// A mesh's base colour texture and per-vertex UVs (TEXCOORD_n of the material).
+#[derive(Clone, Debug)]
+pub struct MeshTexture {
+    pub uvs: Vec<[f32; 2]>,
+    pub albedo: Arc<AlbedoTexture>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -91,7 +157,7 @@ fn finite3(v: [f32; 3]) -> bool {
 
 /// Imports a GLB or self-contained glTF from memory.
 pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
-    let (doc, buffers, _images) =
+    let (doc, buffers, images) =
         gltf::import_slice(bytes).map_err(|e| import_err(format!("glTF: {e}")))?;
     let scene = doc
         .default_scene()
@@ -227,6 +293,35 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
             let material = prim.material();
             let base = material.pbr_metallic_roughness().base_color_factor();
             let albedo = rec709_luminance([base[0], base[1], base[2]]);
+            let texture = match material.pbr_metallic_roughness().base_color_texture() {
+                Some(info) => {
+                    let uvs: Option<Vec<[f32; 2]>> = reader
+                        .read_tex_coords(info.tex_coord())
+                        .map(|t| t.into_f32().collect());
+                    match uvs {
+                        Some(uvs) if uvs.len() == positions.len() => {
+                            let image =
+                                images.get(info.texture().source().index()).ok_or_else(|| {
+                                    import_err(format!(
+                                        "mesh '{}': base colour texture image {} is missing",
+                                        mesh.name().unwrap_or("?"),
+                                        info.texture().source().index()
+                                    ))
+                                })?;
+                            Some(MeshTexture {
+                                uvs,
+                                albedo: Arc::new(albedo_texture(
+                                    image,
+                                    [base[0], base[1], base[2]],
+                                )?),
+                            })
+                        }
+                        // A texture without matching UVs cannot be sampled: the factor alone stands.
+                        _ => None,
+                    }
+                }
+                None => None,
+            };
             let binding = match (&skin_joints, reader.read_joints(0), reader.read_weights(0)) {
                 (Some(map), Some(js), Some(ws)) => {
                     let raw: Vec<[u16; 4]> = js.into_u16().collect();
@@ -281,6 +376,7 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
                 positions,
                 triangles,
                 albedo,
+                texture,
                 binding,
             });
         }

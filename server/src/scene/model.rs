@@ -1,5 +1,7 @@
 //! Runtime scene data built from imported assets.
-use super::import::{Binding, ImportedAsset, LightKind as ImportedLightKind, MeshInstance};
+use super::import::{
+    Binding, ImportedAsset, LightKind as ImportedLightKind, MeshInstance, MeshTexture,
+};
 use super::library::AssetRecord;
 use super::roles::{find_roles, Role, RoleMap, Side};
 use super::spec::{NodeOverride, SceneChanges, SceneSpec, MAX_ENVIRONMENTS, MAX_PROPS};
@@ -7,9 +9,10 @@ use super::CameraDescriptor;
 use crate::error::{EngineError, Result};
 use crate::rig::{local_to_model, skin_positions, Clip, Skeleton, SkinnedMesh, Transform};
 use crate::trace::{
-    Light, LightKind, PartId, PartMask, Perception, TriangleSet, PART_ENVIRONMENT, PART_FIRST,
+    AlbedoTexture, Light, LightKind, PartId, PartMask, Perception, TriangleSet, TriangleSetBuilder,
+    PART_ENVIRONMENT, PART_FIRST,
 };
-use glam::{Mat4, Vec3, Vec3A};
+use glam::{Mat4, Vec2, Vec3, Vec3A};
 use obvhs::triangle::Triangle;
 use std::sync::Arc;
 use std::time::Instant;
@@ -52,10 +55,11 @@ pub struct CharacterMesh {
     pub bind: MeshBind,
     pub triangles: Vec<[u32; 3]>,
     pub albedo: f32,
+    pub texture: Option<MeshTexture>,
 }
 
 impl CharacterMesh {
-    fn vertex_count(&self) -> usize {
+    pub fn vertex_count(&self) -> usize {
         match &self.bind {
             MeshBind::Skinned(m) => m.positions.len(),
             MeshBind::Rigid { positions, .. } => positions.len(),
@@ -206,6 +210,7 @@ impl CharacterModel {
                     },
                     triangles: m.triangles.clone(),
                     albedo: m.albedo,
+                    texture: m.texture.clone(),
                 }
             })
             .collect();
@@ -281,7 +286,17 @@ pub struct StaticModel {
     pub positions: Vec<Vec3>,
     pub triangles: Vec<[u32; 3]>,
     pub albedo: Vec<f32>,
+    /// Per triangle, its base colour texture and vertex UVs, if textured.
+    pub texture: Vec<Option<TriangleTexture>>,
     pub lights: Vec<Light>,
+}
+
+/// A triangle's base colour texture and the UVs of its three vertices.
+pub type TriangleTexture = (Arc<AlbedoTexture>, [Vec2; 3]);
+
+/// The texture and UVs of triangle `t` of a mesh, if it is textured.
+fn triangle_texture(tex: Option<&MeshTexture>, t: &[u32; 3]) -> Option<TriangleTexture> {
+    tex.map(|m| (m.albedo.clone(), t.map(|i| Vec2::from(m.uvs[i as usize]))))
 }
 
 /// A mesh's vertices in the asset's world space for joint matrices `model`: rigid
@@ -330,6 +345,11 @@ impl StaticModel {
                 .extend(m.triangles.iter().map(|t| t.map(|i| i + base)));
             out.albedo
                 .extend(std::iter::repeat_n(m.albedo, m.triangles.len()));
+            out.texture.extend(
+                m.triangles
+                    .iter()
+                    .map(|t| triangle_texture(m.texture.as_ref(), t)),
+            );
         }
         out.lights = asset
             .lights
@@ -360,12 +380,22 @@ impl StaticModel {
         out
     }
 
-    fn world_triangles(&self, xf: Mat4) -> impl Iterator<Item = Triangle> + '_ {
-        self.triangles.iter().map(move |t| Triangle {
-            v0: Vec3A::from(xf.transform_point3(self.positions[t[0] as usize])),
-            v1: Vec3A::from(xf.transform_point3(self.positions[t[1] as usize])),
-            v2: Vec3A::from(xf.transform_point3(self.positions[t[2] as usize])),
-        })
+    /// Adds the model's triangles, transformed by `xf`, as part `part`.
+    fn push_into(&self, xf: Mat4, part: PartId, out: &mut TriangleSetBuilder) {
+        for (k, t) in self.triangles.iter().enumerate() {
+            let v = |i: u32| Vec3A::from(xf.transform_point3(self.positions[i as usize]));
+            let tex = self.texture[k].as_ref().map(|(a, uv)| (a, *uv));
+            out.push(
+                Triangle {
+                    v0: v(t[0]),
+                    v1: v(t[1]),
+                    v2: v(t[2]),
+                },
+                part,
+                self.albedo[k],
+                tex,
+            );
+        }
     }
 }
 
@@ -440,7 +470,7 @@ fn bake_environment(envs: &[Arc<AssetRecord>], overrides: &[NodeOverride]) -> Re
             }
         }
     }
-    let (mut tris, mut albedo) = (Vec::new(), Vec::new());
+    let mut out = TriangleSetBuilder::default();
     for (a, env) in envs.iter().enumerate() {
         let asset = &env.imported;
         let skel = &asset.skeleton;
@@ -471,19 +501,24 @@ fn bake_environment(envs: &[Arc<AssetRecord>], overrides: &[NodeOverride]) -> Re
                 continue;
             }
             let world = world_positions(asset, &model, m);
-            tris.extend(m.triangles.iter().map(|t| {
+            for t in &m.triangles {
                 let v = |i: u32| Vec3A::from(world[i as usize]);
-                Triangle {
+                let tex = triangle_texture(m.texture.as_ref(), t);
+                let tri = Triangle {
                     v0: v(t[0]),
                     v1: v(t[1]),
                     v2: v(t[2]),
-                }
-            }));
-            albedo.extend(std::iter::repeat_n(m.albedo, m.triangles.len()));
+                };
+                out.push(
+                    tri,
+                    PART_ENVIRONMENT,
+                    m.albedo,
+                    tex.as_ref().map(|(a, uv)| (a, *uv)),
+                );
+            }
         }
     }
-    let n = tris.len();
-    Ok(TriangleSet::build(tris, vec![PART_ENVIRONMENT; n], albedo))
+    Ok(out.build())
 }
 
 impl Scene {
@@ -631,11 +666,9 @@ impl Scene {
             .zip(&self.character.inverse_bind)
             .map(|(m, ib)| *m * *ib)
             .collect();
-        let n = self.character_triangle_count();
-        let mut tris = Vec::with_capacity(n);
-        let mut part = Vec::with_capacity(n);
-        let mut albedo = Vec::with_capacity(n);
+        let mut out = TriangleSetBuilder::with_capacity(self.character_triangle_count());
         let mut scratch: Vec<Vec3> = Vec::new();
+        let mut k = 0;
         for mesh in &self.character.meshes {
             scratch.clear();
             scratch.resize(mesh.vertex_count(), Vec3::ZERO);
@@ -648,24 +681,29 @@ impl Scene {
                 }
             }
             for t in &mesh.triangles {
-                tris.push(Triangle {
-                    v0: Vec3A::from(scratch[t[0] as usize]),
-                    v1: Vec3A::from(scratch[t[1] as usize]),
-                    v2: Vec3A::from(scratch[t[2] as usize]),
-                });
+                let v = |i: u32| Vec3A::from(scratch[i as usize]);
+                let tex = triangle_texture(mesh.texture.as_ref(), t);
+                let tri = Triangle {
+                    v0: v(t[0]),
+                    v1: v(t[1]),
+                    v2: v(t[2]),
+                };
+                out.push(
+                    tri,
+                    self.triangle_part[k],
+                    mesh.albedo,
+                    tex.as_ref().map(|(a, uv)| (a, *uv)),
+                );
+                k += 1;
             }
-            albedo.extend(std::iter::repeat_n(mesh.albedo, mesh.triangles.len()));
         }
-        part.extend_from_slice(&self.triangle_part);
         for (prop, &pid) in self.props.iter().zip(&self.prop_part) {
-            let xf = model[prop.joint] * prop.offset;
-            tris.extend(prop.model.world_triangles(xf));
-            part.extend(std::iter::repeat_n(pid, prop.model.triangles.len()));
-            albedo.extend(prop.model.albedo.iter().copied());
+            prop.model
+                .push_into(model[prop.joint] * prop.offset, pid, &mut out);
         }
         let skin_ms = ms(t1);
         let t2 = Instant::now();
-        let set = TriangleSet::build(tris, part, albedo);
+        let set = out.build();
         (
             set,
             PoseTimes {

@@ -7,10 +7,15 @@
 
 mod camera;
 mod raster;
+mod texture;
 mod triangles;
 
 pub use camera::{Camera, CameraError, MAX_RASTER_SIDE};
 pub use raster::{
     trace_isolated, trace_samples, Light, LightKind, Perception, SampleBuffer, TraceStats,
 };
-pub use triangles::{PartId, PartMask, TriangleSet, PART_BACKGROUND, PART_ENVIRONMENT, PART_FIRST};
+pub use texture::AlbedoTexture;
+pub use triangles::{
+    PartId, PartMask, TriangleSet, TriangleSetBuilder, PART_BACKGROUND, PART_ENVIRONMENT,
+    PART_FIRST,
+};

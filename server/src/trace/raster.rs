@@ -141,9 +141,10 @@ pub fn trace_samples(
                 };
                 part_row[i] = set.part[tri];
                 let is_character = std::ptr::eq(set, character);
+                let p = origin + dir * t;
                 if !perception.lighting_enabled {
                     lit_row[i] = true;
-                    lum_row[i] = set.albedo[tri];
+                    lum_row[i] = set.albedo_at(tri, p);
                     continue;
                 }
                 if !is_character && !shade_environment {
@@ -153,10 +154,9 @@ pub fn trace_samples(
                 if n.dot(dir) > 0.0 {
                     n = -n;
                 }
-                let p = origin + dir * t;
                 let (l, s) = shade(environment, character, lights, perception.ambient, p, n);
                 shadow += s;
-                let lum = set.albedo[tri] * l;
+                let lum = set.albedo_at(tri, p) * l;
                 lum_row[i] = lum;
                 lit_row[i] = lum > perception.tau;
             }

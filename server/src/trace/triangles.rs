@@ -1,11 +1,13 @@
 //! A triangle soup with per-triangle part ids and albedo, and its obvhs BVH.
-use glam::Vec3A;
+use super::AlbedoTexture;
+use glam::{Vec2, Vec3A};
 use obvhs::{
     bvh2::{builder::build_bvh2_from_tris, Bvh2},
     ray::{Ray, RayHit},
     triangle::Triangle,
     BvhBuildParams,
 };
+use std::sync::Arc;
 use std::time::Duration;
 
 /// Per-pixel / per-triangle part id. `0` = no hit, `1` = untagged environment, parts from 2.
@@ -54,32 +56,146 @@ impl FromIterator<PartId> for PartMask {
 pub struct TriangleSet {
     pub tris: Vec<Triangle>,
     pub part: Vec<PartId>,
+    /// Albedo luminance of untextured triangles.
     pub albedo: Vec<f32>,
+    /// Per triangle, 1 + its index in `textures`, or 0 (empty when nothing is textured).
+    pub texture: Vec<u16>,
+    /// Per triangle, the UVs of its three vertices (empty when nothing is textured).
+    pub uv: Vec<[Vec2; 3]>,
+    pub textures: Vec<Arc<AlbedoTexture>>,
     pub bvh: Option<Bvh2>,
 }
 
-impl TriangleSet {
-    /// Builds the BVH (PLOC, `fast_build`) and reorders the triangle data by it.
-    pub fn build(tris: Vec<Triangle>, part: Vec<PartId>, albedo: Vec<f32>) -> TriangleSet {
-        assert!(tris.len() == part.len() && tris.len() == albedo.len());
-        if tris.is_empty() {
+/// Accumulates triangles for a [`TriangleSet`].
+#[derive(Default)]
+pub struct TriangleSetBuilder {
+    set: TriangleSet,
+}
+
+impl TriangleSetBuilder {
+    pub fn with_capacity(n: usize) -> TriangleSetBuilder {
+        let mut b = TriangleSetBuilder::default();
+        b.set.tris.reserve(n);
+        b.set.part.reserve(n);
+        b.set.albedo.reserve(n);
+        b
+    }
+
+    /// Adds a triangle; `texture` gives its base colour texture and vertex UVs.
+    pub fn push(
+        &mut self,
+        tri: Triangle,
+        part: PartId,
+        albedo: f32,
+        texture: Option<(&Arc<AlbedoTexture>, [Vec2; 3])>,
+    ) {
+        let s = &mut self.set;
+        match texture {
+            Some((tex, uv)) => {
+                if s.texture.is_empty() {
+                    s.texture.resize(s.tris.len(), 0);
+                    s.uv.resize(s.tris.len(), [Vec2::ZERO; 3]);
+                }
+                let k = match s.textures.iter().position(|t| Arc::ptr_eq(t, tex)) {
+                    Some(k) => k,
+                    None => {
+                        s.textures.push(tex.clone());
+                        s.textures.len() - 1
+                    }
+                };
+                s.texture.push(k as u16 + 1);
+                s.uv.push(uv);
+            }
+            None if !s.texture.is_empty() => {
+                s.texture.push(0);
+                s.uv.push([Vec2::ZERO; 3]);
+            }
+            None => {}
+        }
+        s.tris.push(tri);
+        s.part.push(part);
+        s.albedo.push(albedo);
+    }
+
+    pub fn len(&self) -> usize {
+        self.set.tris.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.set.tris.is_empty()
+    }
+
+    /// Builds the BVH (PLOC, `fast_build`) and stores the triangle data in its order.
+    pub fn build(self) -> TriangleSet {
+        let s = self.set;
+        if s.tris.is_empty() {
             return TriangleSet::default();
         }
         let mut bvh = build_bvh2_from_tris(
-            &tris,
+            &s.tris,
             BvhBuildParams::fast_build(),
             &mut Duration::default(),
         );
         let order = std::mem::take(&mut bvh.primitive_indices);
-        let tris2 = order.iter().map(|&i| tris[i as usize]).collect();
-        let part2 = order.iter().map(|&i| part[i as usize]).collect();
-        let albedo2 = order.iter().map(|&i| albedo[i as usize]).collect();
+        let pick = |v: &[f32]| order.iter().map(|&i| v[i as usize]).collect::<Vec<_>>();
+        let textured = !s.texture.is_empty();
+        let set = TriangleSet {
+            tris: order.iter().map(|&i| s.tris[i as usize]).collect(),
+            part: order.iter().map(|&i| s.part[i as usize]).collect(),
+            albedo: pick(&s.albedo),
+            texture: if textured {
+                order.iter().map(|&i| s.texture[i as usize]).collect()
+            } else {
+                Vec::new()
+            },
+            uv: if textured {
+                order.iter().map(|&i| s.uv[i as usize]).collect()
+            } else {
+                Vec::new()
+            },
+            textures: s.textures,
+            bvh: None,
+        };
         bvh.primitive_indices = (0..order.len() as u32).collect();
         TriangleSet {
-            tris: tris2,
-            part: part2,
-            albedo: albedo2,
             bvh: Some(bvh),
+            ..set
+        }
+    }
+}
+
+impl TriangleSet {
+    /// Builds an untextured set.
+    pub fn build(tris: Vec<Triangle>, part: Vec<PartId>, albedo: Vec<f32>) -> TriangleSet {
+        assert!(tris.len() == part.len() && tris.len() == albedo.len());
+        let mut b = TriangleSetBuilder::default();
+        b.set.tris = tris;
+        b.set.part = part;
+        b.set.albedo = albedo;
+        b.build()
+    }
+
+    /// Albedo luminance of triangle `i` at its point `p`: the texture at the
+    /// interpolated UV where it has one, else the material's.
+    #[inline]
+    pub fn albedo_at(&self, i: usize, p: Vec3A) -> f32 {
+        match self.texture.get(i) {
+            Some(&k) if k > 0 => {
+                let t = &self.tris[i];
+                let (e1, e2, ep) = (t.v1 - t.v0, t.v2 - t.v0, p - t.v0);
+                let (d11, d12, d22) = (e1.dot(e1), e1.dot(e2), e2.dot(e2));
+                let (dp1, dp2) = (ep.dot(e1), ep.dot(e2));
+                let den = d11 * d22 - d12 * d12;
+                if den.abs() < 1e-30 {
+                    return self.textures[k as usize - 1].sample(self.uv[i][0]);
+                }
+                let b1 = (d22 * dp1 - d12 * dp2) / den;
+                let b2 = (d11 * dp2 - d12 * dp1) / den;
+                let uv = self.uv[i];
+                let at = uv[0] * (1.0 - b1 - b2) + uv[1] * b1 + uv[2] * b2;
+                self.textures[k as usize - 1].sample(at)
+            }
+            _ => self.albedo[i],
         }
     }
 

@@ -459,3 +459,61 @@ fn two_bone_skinning_matches_hand_computed_vertices() {
     local_to_model(&skeleton, Mat4::IDENTITY, &pose, 1, &mut partial);
     assert_eq!(partial, model);
 }
+
+#[test]
+fn textured_albedo_is_sampled_at_the_hit_uv() {
+    use glam::Vec2;
+    use std::sync::Arc;
+    use viswarp_server::trace::{AlbedoTexture, TriangleSetBuilder};
+    // A quad on z = −1 spanning the image plane x, y ∈ (−0.5, 0.5) with a 2 × 1
+    // texture: black on the left half, albedo 0.8 on the right.
+    let tex = Arc::new(AlbedoTexture {
+        width: 2,
+        height: 1,
+        luminance: vec![0.0, 0.8],
+    });
+    let p = |x: f32, y: f32| Vec3A::new(x, y, -1.0);
+    let uv = |x: f32, y: f32| Vec2::new(x + 0.5, 0.5 - y);
+    let mut b = TriangleSetBuilder::default();
+    let (a, bb, c, d) = ((-0.5, -0.5), (0.5, -0.5), (0.5, 0.5), (-0.5, 0.5));
+    for [q0, q1, q2] in [[a, bb, c], [a, c, d]] {
+        let tri = Triangle {
+            v0: p(q0.0, q0.1),
+            v1: p(q1.0, q1.1),
+            v2: p(q2.0, q2.1),
+        };
+        b.push(
+            tri,
+            A,
+            0.5,
+            Some((&tex, [uv(q0.0, q0.1), uv(q1.0, q1.1), uv(q2.0, q2.1)])),
+        );
+    }
+    let set = b.build();
+    let cam = Camera::look_at(Vec3::ZERO, Vec3::NEG_Z, Vec3::Y, 90.0, 64, 64);
+    let mut s = SampleBuffer::default();
+    // Ambient 1 and no lights: L = albedo; τ = 0.4 keeps only the bright half.
+    let perception = Perception {
+        lighting_enabled: true,
+        ambient: 1.0,
+        tau: 0.4,
+    };
+    trace_samples(
+        &TriangleSet::default(),
+        &set,
+        &[],
+        &perception,
+        &cam,
+        false,
+        &mut s,
+    );
+    let mask: PartMask = [A].into_iter().collect();
+    let hit = s.part.iter().filter(|&&p| p == A).count();
+    let perceived = (0..s.part.len()).filter(|&k| s.perceived(k, &mask)).count();
+    // x ∈ (−0.5, 0.5) is columns 16..=47, rows likewise: 32 × 32; the right half 16 × 32.
+    assert_eq!(hit, 32 * 32);
+    assert_eq!(perceived, 16 * 32);
+    let right = s.luminance[20 * 64 + 40];
+    let left = s.luminance[20 * 64 + 20];
+    assert_eq!((left, right), (0.0, 0.8));
+}

@@ -107,3 +107,25 @@ fn cmu_bvh_files_import_as_clips() {
         );
     }
 }
+
+#[test]
+fn cesium_man_base_colour_texture_is_read() {
+    let Some(b) = shared("cesiumman-khronos-ccby/CesiumMan.glb") else {
+        return;
+    };
+    let a = import_asset("CesiumMan.glb", &b, false).unwrap();
+    let ch = a.character.unwrap();
+    let tex = ch.meshes[0]
+        .texture
+        .as_ref()
+        .expect("CesiumMan has a base colour texture");
+    let t = &tex.albedo;
+    let mean = t.luminance.iter().sum::<f32>() / t.luminance.len() as f32;
+    println!(
+        "CesiumMan texture {}x{}, mean albedo luminance {mean:.3}",
+        t.width, t.height
+    );
+    assert!(t.width >= 64 && t.height >= 64);
+    assert!(mean > 0.01 && mean < 1.0);
+    assert_eq!(tex.uvs.len(), ch.meshes[0].vertex_count());
+}
