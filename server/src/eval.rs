@@ -6,7 +6,7 @@
 //! ray counts and per-stage timings.
 use crate::features::{feature_for, FeatureInput, FeatureKind, FeatureOutput};
 use crate::rig::Transform;
-use crate::scene::Scene;
+use crate::scene::{BvhUpdate, Scene};
 use crate::trace::{
     trace_isolated, trace_samples, Camera, PartId, PartMask, SampleBuffer, TraceStats,
 };
@@ -54,11 +54,30 @@ pub fn evaluate(
     queries: &[FeatureQuery],
     previous: Option<&[PartId]>,
 ) -> Evaluation {
+    evaluate_with(
+        scene,
+        locals,
+        camera,
+        queries,
+        previous,
+        BvhUpdate::default(),
+    )
+}
+
+/// [`evaluate`] with an explicit character BVH strategy (both give identical samples).
+pub fn evaluate_with(
+    scene: &Scene,
+    locals: &[Transform],
+    camera: &Camera,
+    queries: &[FeatureQuery],
+    previous: Option<&[PartId]>,
+    update: BvhUpdate,
+) -> Evaluation {
     if let Some(p) = previous {
         assert_eq!(p.len(), camera.pixel_count(), "previous mask size");
     }
     let t0 = Instant::now();
-    let (character, pose) = scene.pose_character_timed(locals);
+    let (character, pose) = scene.pose_character_timed(locals, update);
 
     let t1 = Instant::now();
     let mut samples = SampleBuffer::default();

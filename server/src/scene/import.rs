@@ -155,8 +155,184 @@ fn finite3(v: [f32; 3]) -> bool {
     v.iter().all(|x| x.is_finite())
 }
 
+/// Rejects what `gltf` itself would panic on or misreport (its validation indexes
+/// POSITION and animation targets unchecked, URIs may hit the file system, a buffer
+/// view may run past its buffer) before the real import.
+fn precheck(bytes: &[u8]) -> Result<()> {
+    let is_glb = bytes.starts_with(b"glTF");
+    if is_glb && bytes.len() < 12 {
+        return Err(import_err(format!(
+            "GLB is truncated: {} bytes, less than the 12-byte header",
+            bytes.len()
+        )));
+    }
+    if is_glb {
+        let declared = u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize;
+        if declared < 12 {
+            return Err(import_err(format!(
+                "GLB header declares a length of {declared} bytes, less than the header"
+            )));
+        }
+        if declared > bytes.len() {
+            return Err(import_err(format!(
+                "GLB is truncated: the header declares {declared} bytes but the file has {}",
+                bytes.len()
+            )));
+        }
+    }
+    let gltf = gltf::Gltf::from_slice_without_validation(bytes)
+        .map_err(|e| import_err(format!("glTF: {e}")))?;
+    let root = gltf.document.as_json();
+    for (i, buffer) in root.buffers.iter().enumerate() {
+        match buffer.uri.as_deref() {
+            Some(uri) if !uri.starts_with("data:") => {
+                return Err(import_err(format!(
+                    "buffer {i} refers to external file '{uri}': uploads must be self-contained (GLB or data: URIs)"
+                )))
+            }
+            None if !is_glb || i != 0 => {
+                return Err(import_err(format!(
+                    "buffer {i} has no URI and is not the GLB's BIN chunk"
+                )))
+            }
+            None if gltf.blob.is_none() && buffer.byte_length.0 > 0 => {
+                return Err(import_err(format!(
+                    "buffer 0 ({} bytes) is the GLB's BIN chunk, which the file lacks",
+                    buffer.byte_length.0
+                )))
+            }
+            _ => {}
+        }
+    }
+    for (i, image) in root.images.iter().enumerate() {
+        if let Some(uri) = image.uri.as_deref() {
+            let what = if uri.starts_with("data:") {
+                "is a data: URI".to_owned()
+            } else {
+                format!("refers to external file '{uri}'")
+            };
+            return Err(import_err(format!(
+                "image {i} {what}: images must be embedded in a GLB buffer view"
+            )));
+        }
+    }
+    for (i, view) in root.buffer_views.iter().enumerate() {
+        let Some(buffer) = root.buffers.get(view.buffer.value()) else {
+            continue; // validation reports the index
+        };
+        let start = view.byte_offset.map_or(0, |o| o.0);
+        match start.checked_add(view.byte_length.0) {
+            Some(end) if end <= buffer.byte_length.0 => {}
+            _ => {
+                return Err(import_err(format!(
+                    "buffer view {i} (byte offset {start}, length {}) runs past the end of buffer {} ({} bytes)",
+                    view.byte_length.0,
+                    view.buffer.value(),
+                    buffer.byte_length.0
+                )))
+            }
+        }
+    }
+    use gltf::json::validation::Checked;
+    for (mi, mesh) in root.meshes.iter().enumerate() {
+        for (pi, prim) in mesh.primitives.iter().enumerate() {
+            let key = Checked::Valid(gltf::json::mesh::Semantic::Positions);
+            if let Some(a) = prim.attributes.get(&key) {
+                if a.value() >= root.accessors.len() {
+                    return Err(import_err(format!(
+                        "mesh '{}' primitive {pi}: POSITION accessor {} is out of range ({} accessors)",
+                        mesh.name.clone().unwrap_or_else(|| format!("mesh_{mi}")),
+                        a.value(),
+                        root.accessors.len()
+                    )));
+                }
+            }
+        }
+    }
+    for (ai, anim) in root.animations.iter().enumerate() {
+        for (ci, ch) in anim.channels.iter().enumerate() {
+            if ch.target.node.value() >= root.nodes.len() {
+                return Err(import_err(format!(
+                    "animation {ai} channel {ci}: target node {} is out of range ({} nodes)",
+                    ch.target.node.value(),
+                    root.nodes.len()
+                )));
+            }
+            if !matches!(ch.target.path, Checked::Valid(_)) {
+                return Err(import_err(format!(
+                    "animation {ai} channel {ci}: unknown target path"
+                )));
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Checks that the elements `count` declares lie inside `view`.
+fn fits(view: &gltf::buffer::View, offset: usize, count: usize, size: usize) -> Result<(), String> {
+    let stride = view.stride().unwrap_or(size);
+    if stride < size {
+        return Err(format!(
+            "byte stride {stride} of buffer view {} is less than its {size}-byte elements",
+            view.index()
+        ));
+    }
+    let end = stride
+        .checked_mul(count.saturating_sub(1))
+        .and_then(|n| n.checked_add(size))
+        .and_then(|n| n.checked_add(offset));
+    match end {
+        Some(end) if end <= view.length() => Ok(()),
+        _ => Err(format!(
+            "count {count} ({size}-byte elements, stride {stride}, offset {offset}) does not fit buffer view {} ({} bytes)",
+            view.index(),
+            view.length()
+        )),
+    }
+}
+
+/// Checks that accessor `acc` (read as `what`) holds `dims` of one of `types` and that
+/// all it declares lies inside its buffer views, so `gltf`'s reader for it neither
+/// panics nor silently yields nothing.
+fn check_accessor(
+    acc: &gltf::Accessor,
+    what: &str,
+    dims: gltf::accessor::Dimensions,
+    types: &[gltf::accessor::DataType],
+) -> Result<()> {
+    let fail = |m: String| import_err(format!("accessor {} ({what}): {m}", acc.index()));
+    if acc.dimensions() != dims || !types.contains(&acc.data_type()) {
+        return Err(fail(format!(
+            "is {:?} of {:?}, expected {dims:?} of {types:?}",
+            acc.dimensions(),
+            acc.data_type()
+        )));
+    }
+    let count = acc.count();
+    if count == 0 {
+        return Err(fail("count 0".into()));
+    }
+    if let Some(view) = acc.view() {
+        fits(&view, acc.offset(), count, acc.size()).map_err(fail)?;
+    }
+    if let Some(sparse) = acc.sparse() {
+        let n = sparse.count();
+        if n == 0 || n > count {
+            return Err(fail(format!("sparse count {n} (accessor count {count})")));
+        }
+        let (ix, vals) = (sparse.indices(), sparse.values());
+        fits(&ix.view(), ix.offset(), n, ix.index_type().size())
+            .map_err(|m| fail(format!("sparse indices: {m}")))?;
+        fits(&vals.view(), vals.offset(), n, acc.size())
+            .map_err(|m| fail(format!("sparse values: {m}")))?;
+    }
+    Ok(())
+}
+
 /// Imports a GLB or self-contained glTF from memory.
 pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
+    use gltf::accessor::{DataType, Dimensions};
+    precheck(bytes)?;
     let (doc, buffers, images) =
         gltf::import_slice(bytes).map_err(|e| import_err(format!("glTF: {e}")))?;
     let scene = doc
@@ -185,6 +361,12 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
                 node.index()
             )));
         }
+        if Quat::from_array(r).length_squared() < 1e-12 {
+            return Err(import_err(format!(
+                "node {} has a zero-length rotation quaternion",
+                node.index()
+            )));
+        }
         let j = skeleton.len();
         joint_of_node[node.index()] = j;
         skeleton.names.push(
@@ -205,11 +387,21 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
     let mut inverse_bind = vec![Mat4::IDENTITY; skeleton.len()];
     let mut skin_joints = Vec::new();
     for skin in doc.skins() {
+        if let Some(acc) = skin.inverse_bind_matrices() {
+            let what = format!("inverse bind matrices of skin {}", skin.index());
+            check_accessor(&acc, &what, Dimensions::Mat4, &[DataType::F32])?;
+        }
         let reader = skin.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
         let ibms: Vec<Mat4> = match reader.read_inverse_bind_matrices() {
             Some(it) => it.map(|m| Mat4::from_cols_array_2d(&m)).collect(),
             None => vec![Mat4::IDENTITY; skin.joints().count()],
         };
+        if let Some(k) = ibms.iter().position(|m| !m.is_finite()) {
+            return Err(import_err(format!(
+                "skin {}: inverse bind matrix {k} has non-finite values",
+                skin.index()
+            )));
+        }
         for (slot, joint) in skin.joints().enumerate() {
             let j = joint_of_node[joint.index()];
             if j == usize::MAX {
@@ -253,6 +445,43 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
                     prim.mode()
                 )));
             }
+            // Accessor layout and bounds before any `gltf` reader touches them.
+            let mesh_label = mesh.name().unwrap_or("?");
+            let material = prim.material();
+            let uv_set = material.pbr_metallic_roughness().base_color_texture();
+            let uv_set = uv_set.map(|info| info.tex_coord());
+            let attributes = [
+                (
+                    gltf::Semantic::Positions,
+                    Dimensions::Vec3,
+                    &[DataType::F32][..],
+                ),
+                (
+                    gltf::Semantic::Joints(0),
+                    Dimensions::Vec4,
+                    &[DataType::U8, DataType::U16],
+                ),
+                (
+                    gltf::Semantic::Weights(0),
+                    Dimensions::Vec4,
+                    &[DataType::U8, DataType::U16, DataType::F32],
+                ),
+            ];
+            let uv = uv_set.map(|set| {
+                let types = &[DataType::U8, DataType::U16, DataType::F32][..];
+                (gltf::Semantic::TexCoords(set), Dimensions::Vec2, types)
+            });
+            for (semantic, dims, types) in attributes.into_iter().chain(uv) {
+                if let Some(acc) = prim.get(&semantic) {
+                    let what = format!("{} of mesh '{mesh_label}'", semantic.to_string());
+                    check_accessor(&acc, &what, dims, types)?;
+                }
+            }
+            if let Some(acc) = prim.indices() {
+                let what = format!("indices of mesh '{mesh_label}'");
+                let types = [DataType::U8, DataType::U16, DataType::U32];
+                check_accessor(&acc, &what, Dimensions::Scalar, &types)?;
+            }
             let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
             let positions: Vec<Vec3> = reader
                 .read_positions()
@@ -290,7 +519,6 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
             }
             let triangles: Vec<[u32; 3]> =
                 flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-            let material = prim.material();
             let base = material.pbr_metallic_roughness().base_color_factor();
             let albedo = rec709_luminance([base[0], base[1], base[2]]);
             let texture = match material.pbr_metallic_roughness().base_color_texture() {
@@ -386,11 +614,36 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
     for (ai, anim) in doc.animations().enumerate() {
         let mut tracks = Vec::new();
         let mut duration = 0.0f32;
-        for ch in anim.channels() {
+        for (ci, ch) in anim.channels().enumerate() {
             let j = joint_of_node[ch.target().node().index()];
             if j == usize::MAX {
                 continue;
             }
+            use gltf::animation::Property;
+            let property = ch.target().property();
+            let (dims, types): (_, &[DataType]) = match property {
+                Property::Translation | Property::Scale => (Dimensions::Vec3, &[DataType::F32]),
+                Property::Rotation => (
+                    Dimensions::Vec4,
+                    &[
+                        DataType::F32,
+                        DataType::I8,
+                        DataType::U8,
+                        DataType::I16,
+                        DataType::U16,
+                    ],
+                ),
+                Property::MorphTargetWeights => continue, // morph weights move no geometry we trace
+            };
+            let what = format!("input of animation {ai} channel {ci}");
+            check_accessor(
+                &ch.sampler().input(),
+                &what,
+                Dimensions::Scalar,
+                &[DataType::F32],
+            )?;
+            let what = format!("{property:?} output of animation {ai} channel {ci}");
+            check_accessor(&ch.sampler().output(), &what, dims, types)?;
             let interpolation = match ch.sampler().interpolation() {
                 gltf::animation::Interpolation::Step => Interpolation::Step,
                 _ => Interpolation::Linear,
@@ -425,6 +678,18 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
                 TrackValues::Translation(v) | TrackValues::Scale(v) => v.len(),
                 TrackValues::Rotation(v) => v.len(),
             };
+            let finite = match &values {
+                TrackValues::Translation(v) | TrackValues::Scale(v) => {
+                    v.iter().all(|x| x.is_finite())
+                }
+                // A zero-length key quaternion normalised to NaN above.
+                TrackValues::Rotation(v) => v.iter().all(|q| q.is_finite()),
+            };
+            if !finite {
+                return Err(import_err(format!(
+                    "animation {ai} channel {ci}: {property:?} values must be finite (rotations non-zero)"
+                )));
+            }
             if n != times.len() {
                 return Err(import_err(format!(
                     "animation {ai}: {} keys but {} values (cubic-spline tracks are not supported yet)",

@@ -17,6 +17,7 @@ pub use descriptor::{
     CameraDescriptor, LightingDescriptor, PropDescriptor, SceneDescriptor, TransformDescriptor,
 };
 pub use model::{
-    CharacterMesh, CharacterModel, MeshBind, PoseTimes, Prop, Scene, StaticModel, PART_VOCABULARY,
+    BvhUpdate, CharacterMesh, CharacterModel, MeshBind, PoseTimes, Prop, Scene, StaticModel,
+    PART_VOCABULARY,
 };
 pub use spec::{NodeOverride, PropSpec, SceneChanges, SceneSpec, MAX_LIGHTS};

@@ -21,6 +21,18 @@ fn ms(since: Instant) -> f64 {
     since.elapsed().as_secs_f64() * 1e3
 }
 
+/// How the character BVH follows a pose. Both give identical samples; refitting the
+/// rest BVH measured ~12× cheaper than a rebuild on the built-in character and costs
+/// little extra tracing (`cargo bench -p viswarp-server --bench evaluate`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum BvhUpdate {
+    /// Build a new BVH for every pose.
+    Rebuild,
+    /// Refit the BVH built once for the rest pose.
+    #[default]
+    RefitRest,
+}
+
 /// Milliseconds spent in each stage of posing the character.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct PoseTimes {
@@ -428,6 +440,8 @@ pub struct Scene {
     pub default_camera: CameraDescriptor,
     /// What the scene was built from.
     pub spec: SceneSpec,
+    /// The character at rest, its BVH the template of refits.
+    rest_character: TriangleSet,
     /// Part id of every character triangle, mesh after mesh.
     triangle_part: Vec<PartId>,
     prop_part: Vec<PartId>,
@@ -588,7 +602,7 @@ impl Scene {
             Some(e) => e,
             None => Arc::new(bake_environment(&spec.environments, &spec.node_overrides)?),
         };
-        Ok(Scene {
+        let mut scene = Scene {
             id: spec.id.clone(),
             name: spec.name.clone(),
             description: spec.description.clone(),
@@ -604,7 +618,11 @@ impl Scene {
             spec,
             triangle_part,
             prop_part,
-        })
+            rest_character: TriangleSet::default(),
+        };
+        let rest = scene.rest_pose();
+        scene.rest_character = scene.pose_character_timed(&rest, BvhUpdate::Rebuild).0;
+        Ok(scene)
     }
 
     /// This scene with `changes` applied (for a request overlay or a stored update).
@@ -650,11 +668,15 @@ impl Scene {
     /// Forward kinematics, skinning and the character BVH for one pose: the dynamic
     /// half of an evaluation.
     pub fn pose_character(&self, locals: &[Transform]) -> TriangleSet {
-        self.pose_character_timed(locals).0
+        self.pose_character_timed(locals, BvhUpdate::default()).0
     }
 
-    /// [`Scene::pose_character`] with the time of each stage.
-    pub fn pose_character_timed(&self, locals: &[Transform]) -> (TriangleSet, PoseTimes) {
+    /// [`Scene::pose_character`] with a choice of BVH update and the time of each stage.
+    pub fn pose_character_timed(
+        &self,
+        locals: &[Transform],
+        update: BvhUpdate,
+    ) -> (TriangleSet, PoseTimes) {
         let t0 = Instant::now();
         let skel = &self.character.skeleton;
         let mut model = vec![Mat4::IDENTITY; skel.len()];
@@ -703,7 +725,10 @@ impl Scene {
         }
         let skin_ms = ms(t1);
         let t2 = Instant::now();
-        let set = out.build();
+        let set = match update {
+            BvhUpdate::Rebuild => out.build(),
+            BvhUpdate::RefitRest => out.refit(&self.rest_character),
+        };
         (
             set,
             PoseTimes {

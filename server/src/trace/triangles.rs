@@ -64,6 +64,8 @@ pub struct TriangleSet {
     pub uv: Vec<[Vec2; 3]>,
     pub textures: Vec<Arc<AlbedoTexture>>,
     pub bvh: Option<Bvh2>,
+    /// BVH slot `k` holds input triangle `order[k]` (what a refit needs).
+    pub order: Vec<u32>,
 }
 
 /// Accumulates triangles for a [`TriangleSet`].
@@ -139,7 +141,7 @@ impl TriangleSetBuilder {
         let order = std::mem::take(&mut bvh.primitive_indices);
         let pick = |v: &[f32]| order.iter().map(|&i| v[i as usize]).collect::<Vec<_>>();
         let textured = !s.texture.is_empty();
-        let set = TriangleSet {
+        let mut set = TriangleSet {
             tris: order.iter().map(|&i| s.tris[i as usize]).collect(),
             part: order.iter().map(|&i| s.part[i as usize]).collect(),
             albedo: pick(&s.albedo),
@@ -155,11 +157,59 @@ impl TriangleSetBuilder {
             },
             textures: s.textures,
             bvh: None,
+            order: Vec::new(),
         };
         bvh.primitive_indices = (0..order.len() as u32).collect();
+        set.bvh = Some(bvh);
+        set.order = order;
+        set
+    }
+
+    /// Like [`TriangleSetBuilder::build`], but keeps the BVH topology of `template`
+    /// (built from the same triangles in another pose) and refits its boxes: exact
+    /// traversal, cheaper than a build, slower to trace the further the pose strays.
+    /// Falls back to a build when the triangle counts differ.
+    pub fn refit(self, template: &TriangleSet) -> TriangleSet {
+        let s = self.set;
+        let Some(tbvh) = template.bvh.as_ref() else {
+            return TriangleSetBuilder { set: s }.build();
+        };
+        if template.order.len() != s.tris.len() {
+            return TriangleSetBuilder { set: s }.build();
+        }
+        let order = &template.order;
+        let tris: Vec<Triangle> = order.iter().map(|&i| s.tris[i as usize]).collect();
+        let mut bvh = tbvh.clone();
+        for node in bvh.nodes.iter_mut() {
+            if node.is_leaf() {
+                let (a, n) = (node.first_index as usize, node.prim_count as usize);
+                let mut b = tris[a].aabb();
+                for t in &tris[a + 1..a + n] {
+                    b = b.union(&t.aabb());
+                }
+                node.set_aabb(b);
+            }
+        }
+        bvh.refit_all();
+        let textured = !s.texture.is_empty();
+        let pick = |v: &[f32]| order.iter().map(|&i| v[i as usize]).collect::<Vec<_>>();
         TriangleSet {
+            tris,
+            part: order.iter().map(|&i| s.part[i as usize]).collect(),
+            albedo: pick(&s.albedo),
+            texture: if textured {
+                order.iter().map(|&i| s.texture[i as usize]).collect()
+            } else {
+                Vec::new()
+            },
+            uv: if textured {
+                order.iter().map(|&i| s.uv[i as usize]).collect()
+            } else {
+                Vec::new()
+            },
+            textures: s.textures,
             bvh: Some(bvh),
-            ..set
+            order: order.clone(),
         }
     }
 }

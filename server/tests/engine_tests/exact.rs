@@ -517,3 +517,41 @@ fn textured_albedo_is_sampled_at_the_hit_uv() {
     let left = s.luminance[20 * 64 + 20];
     assert_eq!((left, right), (0.0, 0.8));
 }
+
+#[test]
+fn refit_and_rebuild_give_identical_samples() {
+    use viswarp_server::scene::{library::AssetLibrary, BvhUpdate};
+    let (_lib, scenes) = AssetLibrary::with_builtins().unwrap();
+    let scene = scenes.iter().find(|s| s.id == "pillar").unwrap();
+    let cam = Camera::look_at(
+        Vec3::new(0.0, 1.5, 3.2),
+        Vec3::new(0.0, 1.25, 0.0),
+        Vec3::Y,
+        50.0,
+        96,
+        96,
+    );
+    for (clip, t) in [("wave_right", 0.5), ("crouch", 1.5), ("talk", 2.2)] {
+        let mut locals = scene.rest_pose();
+        scene.character.clip(clip).unwrap().sample(t, &mut locals);
+        let mut out = [SampleBuffer::default(), SampleBuffer::default()];
+        for (k, update) in [BvhUpdate::Rebuild, BvhUpdate::RefitRest]
+            .into_iter()
+            .enumerate()
+        {
+            let (chr, _) = scene.pose_character_timed(&locals, update);
+            trace_samples(
+                &scene.environment,
+                &chr,
+                &scene.lights,
+                &scene.perception,
+                &cam,
+                true,
+                &mut out[k],
+            );
+        }
+        assert_eq!(out[0].part, out[1].part, "{clip}: part ids");
+        assert_eq!(out[0].lit, out[1].lit, "{clip}: perceived");
+        assert!(out[0].part.iter().filter(|&&p| p >= PART_FIRST).count() > 200);
+    }
+}

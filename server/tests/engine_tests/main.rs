@@ -4,5 +4,6 @@ mod bvh;
 mod exact;
 mod features;
 mod import;
+mod malformed;
 mod roles;
 mod serve;
