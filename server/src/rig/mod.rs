@@ -5,9 +5,14 @@
 //! joint matrices and skinned vertex positions, written into caller-owned buffers.
 
 mod clip;
+mod retarget;
 mod skeleton;
 mod skin;
 
 pub use clip::{Clip, Interpolation, Track, TrackValues};
+pub use retarget::{
+    model_positions, model_rotations, rest_locals, retarget_clip, MAX_RETARGET_KEYS,
+    REST_FADE_AWAY_DEG,
+};
 pub use skeleton::{local_to_model, Skeleton, Transform};
 pub use skin::{skin_positions, SkinnedMesh};

@@ -279,6 +279,7 @@ impl AssetLibrary {
             },
             default_camera: desc.observer.clone(),
             node_overrides: Vec::new(),
+            role_overrides: Vec::new(),
             revision: 1,
         })
     }

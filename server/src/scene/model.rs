@@ -92,6 +92,8 @@ pub struct CharacterModel {
     pub roles: Option<RoleMap>,
     /// Per joint, the part its role implies (inherited down the hierarchy).
     pub joint_part: Vec<Option<&'static str>>,
+    /// Skeleton joints some skin uses (the role search's candidates).
+    pub skin_joints: Vec<usize>,
 }
 
 /// Part tags with a fixed meaning: the humanoid parts of the role rule.
@@ -237,6 +239,7 @@ impl CharacterModel {
             clips: asset.clips.clone(),
             roles,
             joint_part,
+            skin_joints: asset.skin_joints.clone(),
         })
     }
 
@@ -245,6 +248,15 @@ impl CharacterModel {
     /// role part of the joint with the largest summed skin weight, for rigid meshes the
     /// role part of their joint, else the mesh name.
     pub fn triangle_tags<'a>(&'a self, tags: &'a [(String, String)]) -> Vec<&'a str> {
+        self.triangle_tags_with(tags, &self.joint_part)
+    }
+
+    /// [`CharacterModel::triangle_tags`] under another role map's joint parts.
+    pub fn triangle_tags_with<'a>(
+        &'a self,
+        tags: &'a [(String, String)],
+        joint_part: &[Option<&'static str>],
+    ) -> Vec<&'a str> {
         let mut out = Vec::with_capacity(self.triangle_count());
         for m in &self.meshes {
             let fixed = tags
@@ -259,7 +271,7 @@ impl CharacterModel {
                 (None, MeshBind::Skinned(_)) => out.extend(
                     m.dominant_joint
                         .iter()
-                        .map(|&j| self.joint_part[j as usize].unwrap_or(m.name.as_str())),
+                        .map(|&j| joint_part[j as usize].unwrap_or(m.name.as_str())),
                 ),
                 (None, MeshBind::Rigid { joint, .. }) => out.extend(std::iter::repeat_n(
                     self.joint_part[*joint].unwrap_or(m.name.as_str()),
@@ -440,6 +452,8 @@ pub struct Scene {
     pub default_camera: CameraDescriptor,
     /// What the scene was built from.
     pub spec: SceneSpec,
+    /// Humanoid roles of the character (detected, then the scene's overrides).
+    pub roles: Option<RoleMap>,
     /// The character at rest, its BVH the template of refits.
     rest_character: TriangleSet,
     /// Part id of every character triangle, mesh after mesh.
@@ -561,7 +575,17 @@ impl Scene {
                 format!("at most {MAX_ENVIRONMENTS} environment assets"),
             ));
         }
-        let tags = character.triangle_tags(&spec.part_tags);
+        let (roles, joint_part) = if spec.role_overrides.is_empty() {
+            (character.roles.clone(), character.joint_part.clone())
+        } else {
+            let candidates =
+                (!character.skin_joints.is_empty()).then_some(&character.skin_joints[..]);
+            let roles = find_roles(&character.skeleton, candidates, &spec.role_overrides)
+                .map_err(|e| EngineError::invalid("roles", e.to_string()))?;
+            let parts = joint_parts(&character.skeleton, Some(&roles));
+            (Some(roles), parts)
+        };
+        let tags = character.triangle_tags_with(&spec.part_tags, &joint_part);
         let mut parts: Vec<String> = tags.iter().map(|t| t.to_string()).collect();
         parts.sort();
         parts.dedup();
@@ -619,6 +643,7 @@ impl Scene {
             triangle_part,
             prop_part,
             rest_character: TriangleSet::default(),
+            roles,
         };
         let rest = scene.rest_pose();
         scene.rest_character = scene.pose_character_timed(&rest, BvhUpdate::Rebuild).0;

@@ -3,6 +3,7 @@
 //!
 //! [`Scene::build`]: super::Scene::build
 use super::library::AssetRecord;
+use super::roles::Role;
 use super::CameraDescriptor;
 use crate::error::{EngineError, Result};
 use crate::rig::Transform;
@@ -55,6 +56,8 @@ pub struct SceneSpec {
     pub perception: Perception,
     pub default_camera: CameraDescriptor,
     pub node_overrides: Vec<NodeOverride>,
+    /// Humanoid role overrides: role → joint name.
+    pub role_overrides: Vec<(Role, String)>,
     /// 1 at creation, +1 per stored update.
     pub revision: u64,
 }

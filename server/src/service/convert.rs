@@ -4,6 +4,7 @@ use crate::error::{EngineError, Result};
 use crate::eval::FeatureQuery;
 use crate::features::FeatureKind;
 use crate::rig::Transform;
+use crate::scene::roles::{Role, Side};
 use crate::scene::{NodeOverride, Scene, SceneChanges, MAX_LIGHTS};
 use crate::trace::{Camera, CameraError, Light, LightKind, PartMask, Perception};
 use glam::{Quat, Vec3};
@@ -517,4 +518,62 @@ pub fn label_mask(parts: &[crate::trace::PartId]) -> Vec<u8> {
             }
         })
         .collect()
+}
+
+/// A humanoid role from the proto enum.
+pub fn role(value: i32, field: &str) -> Result<Role> {
+    use pb::HumanoidRole as H;
+    use Side::{Left, Right};
+    Ok(match H::try_from(value) {
+        Ok(H::Hips) => Role::Hips,
+        Ok(H::Spine) => Role::Spine,
+        Ok(H::Neck) => Role::Neck,
+        Ok(H::Head) => Role::Head,
+        Ok(H::LeftClavicle) => Role::Clavicle(Left),
+        Ok(H::LeftUpperArm) => Role::UpperArm(Left),
+        Ok(H::LeftForearm) => Role::Forearm(Left),
+        Ok(H::LeftHand) => Role::Hand(Left),
+        Ok(H::RightClavicle) => Role::Clavicle(Right),
+        Ok(H::RightUpperArm) => Role::UpperArm(Right),
+        Ok(H::RightForearm) => Role::Forearm(Right),
+        Ok(H::RightHand) => Role::Hand(Right),
+        Ok(H::LeftUpperLeg) => Role::UpperLeg(Left),
+        Ok(H::LeftLowerLeg) => Role::LowerLeg(Left),
+        Ok(H::LeftFoot) => Role::Foot(Left),
+        Ok(H::RightUpperLeg) => Role::UpperLeg(Right),
+        Ok(H::RightLowerLeg) => Role::LowerLeg(Right),
+        Ok(H::RightFoot) => Role::Foot(Right),
+        _ => {
+            return Err(EngineError::invalid(
+                field,
+                format!("must be a humanoid role, got {value}"),
+            ))
+        }
+    })
+}
+
+/// The proto enum of a humanoid role.
+pub fn role_code(role: Role) -> i32 {
+    use pb::HumanoidRole as H;
+    use Side::{Left, Right};
+    (match role {
+        Role::Hips => H::Hips,
+        Role::Spine => H::Spine,
+        Role::Neck => H::Neck,
+        Role::Head => H::Head,
+        Role::Clavicle(Left) => H::LeftClavicle,
+        Role::UpperArm(Left) => H::LeftUpperArm,
+        Role::Forearm(Left) => H::LeftForearm,
+        Role::Hand(Left) => H::LeftHand,
+        Role::Clavicle(Right) => H::RightClavicle,
+        Role::UpperArm(Right) => H::RightUpperArm,
+        Role::Forearm(Right) => H::RightForearm,
+        Role::Hand(Right) => H::RightHand,
+        Role::UpperLeg(Left) => H::LeftUpperLeg,
+        Role::LowerLeg(Left) => H::LeftLowerLeg,
+        Role::Foot(Left) => H::LeftFoot,
+        Role::UpperLeg(Right) => H::RightUpperLeg,
+        Role::LowerLeg(Right) => H::RightLowerLeg,
+        Role::Foot(Right) => H::RightFoot,
+    }) as i32
 }

@@ -3,6 +3,7 @@ use super::state::State;
 use crate::rig::Transform;
 use crate::rig::{Clip, Skeleton};
 use crate::scene::library::{AssetFormat, AssetRecord};
+use crate::scene::roles::RoleMap;
 use crate::scene::Scene;
 use crate::trace::{Light, LightKind};
 use glam::{Quat, Vec3};
@@ -164,6 +165,7 @@ pub fn scene_info(s: &Scene) -> pb::SceneInfo {
         built_in: s.built_in,
         nodes,
         revision: spec.revision,
+        roles: role_bindings(s.roles.as_ref(), &s.character.skeleton),
         ..Default::default()
     }
 }
@@ -204,6 +206,10 @@ pub fn asset_info(a: &AssetRecord) -> pb::AssetInfo {
         skinned_triangle_count: skinned,
         built_in: a.built_in,
         nodes: a.imported.skeleton.names.clone(),
+        roles: role_bindings(
+            a.character.as_ref().and_then(|c| c.roles.as_ref()),
+            &a.imported.skeleton,
+        ),
         sha256: a.sha256.clone(),
         ..Default::default()
     }
@@ -226,5 +232,20 @@ pub fn asset_infos(state: &State, keep: impl Fn(&AssetRecord) -> bool) -> Vec<pb
         .iter()
         .filter(|a| keep(a))
         .map(|a| asset_info(a))
+        .collect()
+}
+
+/// A role map as bindings, ordered by joint.
+fn role_bindings(roles: Option<&RoleMap>, skeleton: &Skeleton) -> Vec<pb::RoleBinding> {
+    let Some(roles) = roles else {
+        return Vec::new();
+    };
+    let mut a = roles.assignments();
+    a.sort_by_key(|(j, _)| *j);
+    a.into_iter()
+        .map(|(j, role)| pb::RoleBinding {
+            role: super::convert::role_code(role),
+            joint: skeleton.names[j].clone(),
+        })
         .collect()
 }

@@ -121,6 +121,7 @@ fn create(state: &State, req: pb::CreateSceneRequest) -> Result<Arc<Scene>> {
             part_tags: Vec::new(),
             perception: Perception::default(),
             node_overrides: Vec::new(),
+            role_overrides: Vec::new(),
             revision: 1,
         }
     } else {
@@ -207,6 +208,18 @@ fn create(state: &State, req: pb::CreateSceneRequest) -> Result<Arc<Scene>> {
             })
             .collect::<Result<Vec<_>>>()?;
     }
+    if !s.roles.is_empty() {
+        spec.role_overrides = s
+            .roles
+            .iter()
+            .enumerate()
+            .map(|(k, r)| {
+                let role = convert::role(r.role, &format!("scene.roles[{k}].role"))?;
+                convert::name_field(&r.joint, &format!("scene.roles[{k}].joint"))?;
+                Ok((role, r.joint.clone()))
+            })
+            .collect::<Result<Vec<_>>>()?;
+    }
     if let Some(p) = &s.perception {
         spec.perception = convert::perception(p, "scene.perception")?;
     }
@@ -249,7 +262,15 @@ fn create(state: &State, req: pb::CreateSceneRequest) -> Result<Arc<Scene>> {
     };
     // Building traces nothing, but the environment BVH makes it worth a blocking
     // section; scenes are small next to evaluations.
-    let scene = Arc::new(Scene::build(spec)?);
+    let scene = Arc::new(Scene::build(spec).map_err(|e| match e {
+        EngineError::InvalidArgument { field, message } if field == "roles" => {
+            EngineError::InvalidArgument {
+                field: "scene.roles".into(),
+                message,
+            }
+        }
+        other => other,
+    })?);
     scenes.push(scene.clone());
     Ok(scene)
 }

@@ -5,5 +5,6 @@ mod exact;
 mod features;
 mod import;
 mod malformed;
+mod retarget;
 mod roles;
 mod serve;
