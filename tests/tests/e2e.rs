@@ -988,3 +988,82 @@ fn a_third_party_character_gets_parts_and_a_default_camera() {
         assert!(px.iter().all(|&n| n > 20), "{px:?}");
     });
 }
+
+#[test]
+fn an_uploaded_bvh_clip_drives_the_builtin_character() {
+    let path = concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/../../shared/data/cmu-mocap-13_26-via-gz-common/13_26.bvh"
+    );
+    let Ok(bvh) = std::fs::read(path) else {
+        println!("skipping: {path} not found");
+        return;
+    };
+    let server = ServerProcess::start().unwrap();
+    rt().block_on(async {
+        let client = server.client().await.unwrap();
+        let id = client
+            .upload_asset("13_26.bvh", pb::AssetFormat::Bvh, bvh)
+            .await
+            .unwrap()
+            .asset
+            .unwrap()
+            .id;
+        let info = client
+            .create_scene(pb::CreateSceneRequest {
+                scene: Some(pb::Scene {
+                    id: "mocap".into(),
+                    clip_asset_ids: vec![id],
+                    ..Default::default()
+                }),
+                copy_from_scene_id: "open_room".into(),
+            })
+            .await
+            .unwrap();
+        let clip = info
+            .clips
+            .iter()
+            .find(|c| c.name == "13_26")
+            .expect("the BVH clip is listed");
+        println!(
+            "retargeted clip 13_26: {:.2} s, {} keys",
+            clip.duration_s, clip.frame_count
+        );
+        // In 13_26 the right hand is above the head in frames 48–279 (120 Hz) and below
+        // the hips around frame 700; the image row of the hand's centroid tells which.
+        let centroid_y = |t: f32, part: &'static str| {
+            let client = client.clone();
+            async move {
+                let r = client
+                    .estimate_features(pb::EstimateFeaturesRequest {
+                        scene_id: "mocap".into(),
+                        pose: Some(clip_pose("13_26", t, false)),
+                        camera: Some(camera_look_at(
+                            [0.0, 1.2, 4.5],
+                            [0.0, 1.0, 0.0],
+                            50.0,
+                            128,
+                            128,
+                        )),
+                        features: vec![
+                            feature(pb::FeatureKind::CentroidY, &[part]),
+                            feature(pb::FeatureKind::Coverage, &[part]),
+                        ],
+                        ..Default::default()
+                    })
+                    .await
+                    .unwrap();
+                (r.values[0].value, r.values[1].perceived_pixels)
+            }
+        };
+        let up = 160.0 / 120.0;
+        let (hand_up, n_up) = centroid_y(up, "hand_r").await;
+        let (head_up, _) = centroid_y(up, "head").await;
+        println!("t = {up:.2} s: hand_r centroid row {hand_up:.3} ({n_up} px), head {head_up:.3}");
+        assert!(n_up > 0, "the hand is in view");
+        assert!(
+            hand_up < head_up,
+            "rows count from the top: the hand is above the head"
+        );
+    });
+}

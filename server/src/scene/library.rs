@@ -280,6 +280,7 @@ impl AssetLibrary {
             default_camera: desc.observer.clone(),
             node_overrides: Vec::new(),
             role_overrides: Vec::new(),
+            clip_assets: Vec::new(),
             revision: 1,
         })
     }

@@ -454,6 +454,8 @@ pub struct Scene {
     pub spec: SceneSpec,
     /// Humanoid roles of the character (detected, then the scene's overrides).
     pub roles: Option<RoleMap>,
+    /// The character's own clips, then those retargeted from the clip assets.
+    pub clips: Vec<Clip>,
     /// The character at rest, its BVH the template of refits.
     rest_character: TriangleSet,
     /// Part id of every character triangle, mesh after mesh.
@@ -549,7 +551,81 @@ fn bake_environment(envs: &[Arc<AssetRecord>], overrides: &[NodeOverride]) -> Re
     Ok(out.build())
 }
 
+/// Clip assets per scene.
+pub const MAX_CLIP_ASSETS: usize = 16;
+
+/// The character's clips followed by every clip of `assets`, retargeted by role.
+fn retargeted_clips(
+    character: &CharacterModel,
+    roles: Option<&RoleMap>,
+    assets: &[Arc<AssetRecord>],
+) -> Result<Vec<Clip>> {
+    let mut clips = character.clips.clone();
+    if assets.is_empty() {
+        return Ok(clips);
+    }
+    if assets.len() > MAX_CLIP_ASSETS {
+        return Err(EngineError::invalid(
+            "clip_asset_ids",
+            format!("at most {MAX_CLIP_ASSETS} clip assets"),
+        ));
+    }
+    let target_roles = roles.ok_or_else(|| {
+        EngineError::invalid(
+            "clip_asset_ids",
+            "the character has no humanoid role map to retarget onto",
+        )
+    })?;
+    for (k, a) in assets.iter().enumerate() {
+        let field = format!("clip_asset_ids[{k}]");
+        let src = &a.imported;
+        let candidates = (!src.skin_joints.is_empty()).then_some(&src.skin_joints[..]);
+        let source_roles = find_roles(&src.skeleton, candidates, &[])
+            .map_err(|e| EngineError::invalid(field.clone(), format!("asset '{}': {e}", a.id)))?;
+        if src.clips.is_empty() {
+            return Err(EngineError::invalid(
+                field,
+                format!("asset '{}' has no clips", a.id),
+            ));
+        }
+        for clip in &src.clips {
+            if clips.iter().any(|c| c.name == clip.name) {
+                return Err(EngineError::invalid(
+                    field,
+                    format!("clip name '{}' is already taken", clip.name),
+                ));
+            }
+            // Keep the source's key rate (BVH frame rate), at most 240 Hz.
+            let rate = clip
+                .tracks
+                .iter()
+                .find(|t| t.times.len() > 1)
+                .map(|t| 1.0 / (t.times[1] - t.times[0]).max(1.0 / 240.0))
+                .unwrap_or(30.0);
+            let out = crate::rig::retarget_clip(
+                &src.skeleton,
+                &source_roles,
+                clip,
+                &character.skeleton,
+                target_roles,
+                &clip.name,
+                rate,
+            )
+            .map_err(|e| {
+                EngineError::invalid(field.clone(), format!("retargeting '{}': {e}", clip.name))
+            })?;
+            clips.push(out);
+        }
+    }
+    Ok(clips)
+}
+
 impl Scene {
+    /// A clip of the scene: the character's own or a retargeted one.
+    pub fn clip(&self, name: &str) -> Option<&Clip> {
+        self.clips.iter().find(|c| c.name == name)
+    }
+
     /// Assembles a scene: resolves props and part tags and builds the environment BVH.
     pub fn build(spec: SceneSpec) -> Result<Scene> {
         Scene::build_reusing(spec, None)
@@ -585,6 +661,7 @@ impl Scene {
             let parts = joint_parts(&character.skeleton, Some(&roles));
             (Some(roles), parts)
         };
+        let clips = retargeted_clips(&character, roles.as_ref(), &spec.clip_assets)?;
         let tags = character.triangle_tags_with(&spec.part_tags, &joint_part);
         let mut parts: Vec<String> = tags.iter().map(|t| t.to_string()).collect();
         parts.sort();
@@ -644,6 +721,7 @@ impl Scene {
             prop_part,
             rest_character: TriangleSet::default(),
             roles,
+            clips,
         };
         let rest = scene.rest_pose();
         scene.rest_character = scene.pose_character_timed(&rest, BvhUpdate::Rebuild).0;

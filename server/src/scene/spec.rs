@@ -56,6 +56,8 @@ pub struct SceneSpec {
     pub perception: Perception,
     pub default_camera: CameraDescriptor,
     pub node_overrides: Vec<NodeOverride>,
+    /// Assets whose clips are retargeted onto the character.
+    pub clip_assets: Vec<Arc<AssetRecord>>,
     /// Humanoid role overrides: role → joint name.
     pub role_overrides: Vec<(Role, String)>,
     /// 1 at creation, +1 per stored update.

@@ -142,8 +142,8 @@ pub fn pose(scene: &Scene, p: Option<&pb::Pose>, field: &str) -> Result<Vec<Tran
         }
         Some(pb::pose::Source::Clip(ct)) => {
             name_field(&ct.clip, &format!("{field}.clip.clip"))?;
-            let clip = ch.clip(&ct.clip).ok_or_else(|| {
-                let known: Vec<&str> = ch.clips.iter().map(|c| c.name.as_str()).collect();
+            let clip = scene.clip(&ct.clip).ok_or_else(|| {
+                let known: Vec<&str> = scene.clips.iter().map(|c| c.name.as_str()).collect();
                 EngineError::invalid(
                     format!("{field}.clip.clip"),
                     format!("unknown clip '{}' (known: {})", ct.clip, known.join(", ")),

@@ -118,6 +118,7 @@ pub fn scene_info(s: &Scene) -> pb::SceneInfo {
         name: s.name.clone(),
         description: s.description.clone(),
         character_asset_id: spec.character.id.clone(),
+        clip_asset_ids: spec.clip_assets.iter().map(|a| a.id.clone()).collect(),
         environment_asset_ids: spec.environments.iter().map(|e| e.id.clone()).collect(),
         props,
         lights: s.lights.iter().map(pb_light).collect(),
@@ -156,7 +157,7 @@ pub fn scene_info(s: &Scene) -> pb::SceneInfo {
         scene: Some(scene),
         joints: joints(&s.character.skeleton),
         parts: s.parts.clone(),
-        clips: clips(&s.character.clips),
+        clips: clips(&s.clips),
         triangles: Some(pb::TriangleCounts {
             character: s.character.triangle_count() as u64,
             environment: s.environment.len() as u64,

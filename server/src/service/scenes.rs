@@ -122,6 +122,7 @@ fn create(state: &State, req: pb::CreateSceneRequest) -> Result<Arc<Scene>> {
             perception: Perception::default(),
             node_overrides: Vec::new(),
             role_overrides: Vec::new(),
+            clip_assets: Vec::new(),
             revision: 1,
         }
     } else {
@@ -206,6 +207,14 @@ fn create(state: &State, req: pb::CreateSceneRequest) -> Result<Arc<Scene>> {
                 }
                 Ok((t.mesh_or_node_name.clone(), t.part.clone()))
             })
+            .collect::<Result<Vec<_>>>()?;
+    }
+    if !s.clip_asset_ids.is_empty() {
+        spec.clip_assets = s
+            .clip_asset_ids
+            .iter()
+            .enumerate()
+            .map(|(k, id)| asset(state, id, &format!("scene.clip_asset_ids[{k}]")))
             .collect::<Result<Vec<_>>>()?;
     }
     if !s.roles.is_empty() {
