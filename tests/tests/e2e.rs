@@ -1065,5 +1065,59 @@ fn an_uploaded_bvh_clip_drives_the_builtin_character() {
             hand_up < head_up,
             "rows count from the top: the hand is above the head"
         );
+
+        // The BVH alone is a character too: a stick figure with humanoid parts.
+        let stick = client
+            .create_scene(pb::CreateSceneRequest {
+                scene: Some(pb::Scene {
+                    id: "stick".into(),
+                    character_asset_id: info.scene.as_ref().unwrap().clip_asset_ids[0].clone(),
+                    environment_asset_ids: vec!["builtin:env_open_room.glb".into()],
+                    ..Default::default()
+                }),
+                copy_from_scene_id: String::new(),
+            })
+            .await
+            .unwrap();
+        assert!(
+            stick.parts.iter().any(|p| p == "hand_r") && stick.parts.iter().any(|p| p == "head")
+        );
+        let view = || {
+            Some(camera_look_at(
+                [0.0, 1.2, 4.5],
+                [0.0, 1.0, 0.0],
+                50.0,
+                128,
+                128,
+            ))
+        };
+        let r = client
+            .render(pb::RenderRequest {
+                scene_id: "stick".into(),
+                pose: Some(clip_pose("13_26", up, false)),
+                camera: view(),
+                layers: vec![pb::RenderLayer::PartIds as i32],
+                ..Default::default()
+            })
+            .await
+            .unwrap();
+        if let Ok(dir) = std::env::var("VISWARP_TEST_OUT") {
+            std::fs::write(format!("{dir}/stick_part_ids.png"), &r.images[0].png).unwrap();
+        }
+        let seen = client
+            .estimate_features(pb::EstimateFeaturesRequest {
+                scene_id: "stick".into(),
+                pose: Some(clip_pose("13_26", up, false)),
+                camera: view(),
+                features: vec![feature(pb::FeatureKind::Coverage, &["head", "torso"])],
+                ..Default::default()
+            })
+            .await
+            .unwrap();
+        assert!(
+            seen.values[0].perceived_pixels > 10,
+            "the stick figure is seen: {:?}",
+            seen.values[0]
+        );
     });
 }

@@ -3,7 +3,7 @@ use super::import::{import_gltf, ImportedAsset};
 use super::spec::{PropSpec, SceneSpec};
 use super::{builtin, CharacterModel, Scene, SceneDescriptor, StaticModel};
 use crate::error::{EngineError, Result};
-use crate::rig::Transform;
+use crate::rig::{Skeleton, Transform};
 use crate::trace::Perception;
 use glam::{Quat, Vec3};
 use sha2::{Digest, Sha256};
@@ -107,7 +107,75 @@ fn root_transform(scale: f32, z_up: bool) -> Transform {
     }
 }
 
-/// Imports a BVH file as a skeleton with one clip (named after the file) and no mesh.
+/// An eight-sided prism with flat caps from `a` to `b` (both in the joint's frame).
+fn bone_prism(a: Vec3, b: Vec3, radius: f32) -> Option<(Vec<Vec3>, Vec<[u32; 3]>)> {
+    let axis = b - a;
+    let len = axis.length();
+    if len < 1e-4 {
+        return None;
+    }
+    let d = axis / len;
+    let u = d.any_orthonormal_vector();
+    let v = d.cross(u);
+    const SIDES: u32 = 8;
+    let mut pos = vec![a, b];
+    for k in 0..SIDES {
+        let phi = k as f32 / SIDES as f32 * std::f32::consts::TAU;
+        let off = (u * phi.cos() + v * phi.sin()) * radius;
+        pos.push(a + off);
+        pos.push(b + off);
+    }
+    let mut tris = Vec::new();
+    for k in 0..SIDES {
+        let (a0, b0) = (2 + 2 * k, 3 + 2 * k);
+        let (a1, b1) = (2 + 2 * ((k + 1) % SIDES), 3 + 2 * ((k + 1) % SIDES));
+        tris.extend([[a0, a1, b1], [a0, b1, b0], [0, a1, a0], [1, b0, b1]]);
+    }
+    Some((pos, tris))
+}
+
+/// A stick figure for a mesh-less skeleton: one prism per bone, rigid on the parent
+/// joint, 2 % of the rig's height thick, light grey.
+fn stick_figure(
+    skeleton: &Skeleton,
+    end_sites: &[(usize, Vec3)],
+) -> Vec<super::import::MeshInstance> {
+    let mut model = vec![glam::Mat4::IDENTITY; skeleton.len()];
+    crate::rig::local_to_model(
+        skeleton,
+        glam::Mat4::IDENTITY,
+        &skeleton.rest,
+        0,
+        &mut model,
+    );
+    let (lo, hi) = model.iter().fold((f32::MAX, f32::MIN), |(lo, hi), m| {
+        let y = m.w_axis.y;
+        (lo.min(y), hi.max(y))
+    });
+    let radius = ((hi - lo) * 0.02).max(1e-3);
+    let bones = (0..skeleton.len())
+        .filter_map(|j| skeleton.parents[j].map(|p| (p, skeleton.rest[j].translation)))
+        .chain(end_sites.iter().copied());
+    bones
+        .filter_map(|(p, offset)| {
+            let (positions, triangles) = bone_prism(Vec3::ZERO, offset, radius)?;
+            Some(super::import::MeshInstance {
+                mesh_name: format!("bone_{}", skeleton.names[p]),
+                node_name: skeleton.names[p].clone(),
+                extras_part: None,
+                material_name: "stick".into(),
+                positions,
+                triangles,
+                albedo: 0.6,
+                texture: None,
+                binding: super::import::Binding::Rigid { joint: p },
+            })
+        })
+        .collect()
+}
+
+/// Imports a BVH file as a skeleton with one clip (named after the file) and a stick
+/// figure of prisms along its bones (so it can stand in as a character).
 pub fn import_bvh(name: &str, text: &str, options: ImportOptions) -> Result<ImportedAsset> {
     let motion = super::bvh::parse_bvh(text)?;
     let scale = options
@@ -115,11 +183,17 @@ pub fn import_bvh(name: &str, text: &str, options: ImportOptions) -> Result<Impo
         .unwrap_or_else(|| motion.guess_unit_scale());
     let file = name.rsplit(['/', '\\']).next().unwrap_or(name);
     let clip_name = file.trim_end_matches(".bvh").trim_end_matches(".BVH");
+    let skeleton = motion.skeleton_scaled(scale);
+    let end_sites: Vec<(usize, Vec3)> = motion
+        .end_sites
+        .iter()
+        .map(|(j, o)| (*j, *o * scale))
+        .collect();
     let asset = ImportedAsset {
-        skeleton: motion.skeleton_scaled(scale),
+        meshes: stick_figure(&skeleton, &end_sites),
+        skeleton,
         inverse_bind: vec![glam::Mat4::IDENTITY; motion.skeleton.len()],
         skin_joints: Vec::new(),
-        meshes: Vec::new(),
         clips: vec![motion.to_clip(
             if clip_name.is_empty() {
                 "clip"

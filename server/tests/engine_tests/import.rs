@@ -98,7 +98,16 @@ fn cmu_bvh_files_import_as_clips() {
         let Some(b) = shared(rel) else { continue };
         let a =
             import_asset_with(rel, &b, false, AssetFormat::Bvh, ImportOptions::default()).unwrap();
-        assert!(a.character.is_none(), "a BVH has no mesh");
+        // A BVH has no mesh: it stands in as a stick figure with humanoid parts.
+        let ch = a.character.as_ref().expect("stick figure");
+        let parts = ch.part_names();
+        println!(
+            "{rel}: stick figure of {} triangles, parts {parts:?}",
+            ch.triangle_count()
+        );
+        for p in PART_VOCABULARY {
+            assert!(parts.iter().any(|x| x == p), "{rel}: {p} in {parts:?}");
+        }
         assert_eq!(a.imported.clips.len(), 1);
         assert_eq!(a.imported.skeleton.len(), 31);
         println!(
