@@ -213,18 +213,7 @@ fn builtins_are_listed_with_parts_and_clips() {
             ]
         );
         for s in &b.scenes {
-            for p in [
-                "head",
-                "torso",
-                "upper_arm_l",
-                "upper_arm_r",
-                "forearm_l",
-                "forearm_r",
-                "hand_l",
-                "hand_r",
-                "leg_l",
-                "leg_r",
-            ] {
+            for p in viswarp_server::scene::PART_VOCABULARY {
                 assert!(s.parts.iter().any(|x| x == p), "part {p} in {:?}", s.parts);
             }
             let clips: Vec<&str> = s.clips.iter().map(|c| c.name.as_str()).collect();

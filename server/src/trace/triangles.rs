@@ -129,40 +129,17 @@ impl TriangleSetBuilder {
 
     /// Builds the BVH (PLOC, `fast_build`) and stores the triangle data in its order.
     pub fn build(self) -> TriangleSet {
-        let s = self.set;
-        if s.tris.is_empty() {
+        if self.set.tris.is_empty() {
             return TriangleSet::default();
         }
         let mut bvh = build_bvh2_from_tris(
-            &s.tris,
+            &self.set.tris,
             BvhBuildParams::fast_build(),
             &mut Duration::default(),
         );
         let order = std::mem::take(&mut bvh.primitive_indices);
-        let pick = |v: &[f32]| order.iter().map(|&i| v[i as usize]).collect::<Vec<_>>();
-        let textured = !s.texture.is_empty();
-        let mut set = TriangleSet {
-            tris: order.iter().map(|&i| s.tris[i as usize]).collect(),
-            part: order.iter().map(|&i| s.part[i as usize]).collect(),
-            albedo: pick(&s.albedo),
-            texture: if textured {
-                order.iter().map(|&i| s.texture[i as usize]).collect()
-            } else {
-                Vec::new()
-            },
-            uv: if textured {
-                order.iter().map(|&i| s.uv[i as usize]).collect()
-            } else {
-                Vec::new()
-            },
-            textures: s.textures,
-            bvh: None,
-            order: Vec::new(),
-        };
         bvh.primitive_indices = (0..order.len() as u32).collect();
-        set.bvh = Some(bvh);
-        set.order = order;
-        set
+        self.set.permuted(order, bvh)
     }
 
     /// Like [`TriangleSetBuilder::build`], but keeps the BVH topology of `template`
@@ -170,46 +147,52 @@ impl TriangleSetBuilder {
     /// traversal, cheaper than a build, slower to trace the further the pose strays.
     /// Falls back to a build when the triangle counts differ.
     pub fn refit(self, template: &TriangleSet) -> TriangleSet {
-        let s = self.set;
         let Some(tbvh) = template.bvh.as_ref() else {
-            return TriangleSetBuilder { set: s }.build();
+            return self.build();
         };
-        if template.order.len() != s.tris.len() {
-            return TriangleSetBuilder { set: s }.build();
+        if template.order.len() != self.set.tris.len() {
+            return self.build();
         }
-        let order = &template.order;
-        let tris: Vec<Triangle> = order.iter().map(|&i| s.tris[i as usize]).collect();
-        let mut bvh = tbvh.clone();
+        let mut set = self.set.permuted(template.order.clone(), tbvh.clone());
+        let bvh = set.bvh.as_mut().expect("just set");
         for node in bvh.nodes.iter_mut() {
             if node.is_leaf() {
                 let (a, n) = (node.first_index as usize, node.prim_count as usize);
-                let mut b = tris[a].aabb();
-                for t in &tris[a + 1..a + n] {
-                    b = b.union(&t.aabb());
-                }
+                let b = set.tris[a + 1..a + n]
+                    .iter()
+                    .fold(set.tris[a].aabb(), |b, t| b.union(&t.aabb()));
                 node.set_aabb(b);
             }
         }
         bvh.refit_all();
-        let textured = !s.texture.is_empty();
-        let pick = |v: &[f32]| order.iter().map(|&i| v[i as usize]).collect::<Vec<_>>();
+        set
+    }
+}
+
+impl TriangleSet {
+    /// This (input-order) data rearranged into BVH slot order, with that BVH.
+    fn permuted(self, order: Vec<u32>, bvh: Bvh2) -> TriangleSet {
+        fn pick<T: Copy>(v: &[T], order: &[u32]) -> Vec<T> {
+            order.iter().map(|&i| v[i as usize]).collect()
+        }
+        let textured = !self.texture.is_empty();
         TriangleSet {
-            tris,
-            part: order.iter().map(|&i| s.part[i as usize]).collect(),
-            albedo: pick(&s.albedo),
+            tris: pick(&self.tris, &order),
+            part: pick(&self.part, &order),
+            albedo: pick(&self.albedo, &order),
             texture: if textured {
-                order.iter().map(|&i| s.texture[i as usize]).collect()
+                pick(&self.texture, &order)
             } else {
                 Vec::new()
             },
             uv: if textured {
-                order.iter().map(|&i| s.uv[i as usize]).collect()
+                pick(&self.uv, &order)
             } else {
                 Vec::new()
             },
-            textures: s.textures,
+            textures: self.textures,
             bvh: Some(bvh),
-            order: order.clone(),
+            order,
         }
     }
 }
