@@ -2,8 +2,9 @@
 //! and hands out connected [`viswarp_client::Client`]s. The process is killed on drop.
 //!
 //! The binary is `$VISWARP_SERVER_BIN` if set, else `viswarp-server` in the same
-//! target directory as the running test, which the harness brings up to date with
-//! `cargo build -p viswarp-server` first (a no-op when `cargo test --workspace` built it).
+//! target directory as the running test (`cargo test --workspace` builds it); when it
+//! is missing or older than the server's sources the harness runs
+//! `cargo build -p viswarp-server` first, so a test never runs a stale server.
 use anyhow::{bail, Context};
 use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
@@ -41,6 +42,12 @@ fn locate_or_build() -> anyhow::Result<PathBuf> {
         .and_then(|d| d.parent())
         .context("test executable has no target dir")?;
     let bin = profile_dir.join(format!("viswarp-server{}", std::env::consts::EXE_SUFFIX));
+    // `cargo test --workspace` builds the binary with the tests; a plain `cargo build`
+    // would resolve features without dev-dependencies and rebuild half the tree, so
+    // build only when the binary is missing or older than the server's inputs.
+    if is_fresh(&bin) {
+        return Ok(bin);
+    }
     let mut cmd = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
     cmd.args([
         "build",
@@ -60,6 +67,37 @@ fn locate_or_build() -> anyhow::Result<PathBuf> {
         bail!("could not build {}", bin.display());
     }
     Ok(bin)
+}
+
+/// Whether `bin` exists and is newer than every file the server is built from.
+fn is_fresh(bin: &std::path::Path) -> bool {
+    let Ok(built) = std::fs::metadata(bin).and_then(|m| m.modified()) else {
+        return false;
+    };
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let mut stack: Vec<PathBuf> = [
+        "server/src",
+        "server/Cargo.toml",
+        "proto",
+        "assets/builtin",
+        "Cargo.lock",
+    ]
+    .iter()
+    .map(|p| root.join(p))
+    .collect();
+    while let Some(p) = stack.pop() {
+        let Ok(meta) = std::fs::metadata(&p) else {
+            continue;
+        };
+        if meta.is_dir() {
+            if let Ok(rd) = std::fs::read_dir(&p) {
+                stack.extend(rd.filter_map(|e| e.ok().map(|e| e.path())));
+            }
+        } else if meta.modified().map_or(true, |m| m > built) {
+            return false;
+        }
+    }
+    true
 }
 
 impl ServerProcess {
