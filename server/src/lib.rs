@@ -8,6 +8,7 @@
 //! - [`trace`]: camera rays, obvhs BVHs, shading, the per-pixel sample buffer;
 //! - [`features`]: coverage, extensions, visibility, centroids;
 //! - [`eval`]: one evaluation, pose to feature values;
+//! - [`control`]: the visual-servoing step (Jacobian, damped least squares, clamps);
 //! - [`service`]: the tonic services, limits and error mapping; [`serve`] runs them.
 //!
 //! ```
@@ -21,6 +22,7 @@
 //! assert!(eval.values[0].value > 0.0);
 //! ```
 
+pub mod control;
 pub mod error;
 pub mod eval;
 pub mod features;

@@ -1,6 +1,7 @@
 //! The viswarp-server test harness (one binary): exact-answer engine tests and the
 //! in-process `serve` lifecycle.
 mod bvh;
+mod control;
 mod exact;
 mod features;
 mod import;
