@@ -42,10 +42,12 @@
 //! All outputs are finite whenever the inputs are; singular or all-zero Jacobians give
 //! Δω = the null-space term only.
 mod params;
+mod session;
 mod solve;
 mod target;
 
 pub use params::ControllerParams;
+pub use session::{FrameResult, FrameTimes, Mode, SessionConfig, TargetFeature, WarpSession};
 pub use solve::{jacobian, step, Diagnostics, StepInput, StepOutput, UnitLimits};
 pub use target::{Target, TargetKind};
 

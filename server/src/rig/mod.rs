@@ -8,6 +8,7 @@ mod clip;
 mod retarget;
 mod skeleton;
 mod skin;
+mod units;
 
 pub use clip::{Clip, Interpolation, Track, TrackValues};
 pub use retarget::{
@@ -16,3 +17,8 @@ pub use retarget::{
 };
 pub use skeleton::{local_to_model, Skeleton, Transform};
 pub use skin::{skin_positions, SkinnedMesh};
+pub use units::{
+    affected_from, apply_units, custom_unit, standard_unit, standard_units, try_apply_units,
+    AxisFrame, DofFrame, StandardUnit, UnitDof, WarpUnit, CUSTOM_MAX_RAD, CUSTOM_MIN_RAD,
+    MAX_UNIT_DOFS,
+};

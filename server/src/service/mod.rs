@@ -109,7 +109,9 @@ pub async fn serve(
         .add_service(PerceptionServiceServer::new(perception::Perception {
             state: state.clone(),
         }))
-        .add_service(WarpServiceServer::new(warp::Warp));
+        .add_service(WarpServiceServer::new(warp::Warp {
+            state: state.clone(),
+        }));
     let server = router.serve_with_incoming_shutdown(TcpListenerStream::new(listener), async {
         let _ = stop_rx.await;
     });

@@ -17,7 +17,7 @@ pub struct Perception {
 }
 
 /// The request's camera, or the scene's default observer at the default raster.
-fn camera_or_default(scene: &Scene, c: Option<&pb::Camera>) -> Result<Camera> {
+pub(super) fn camera_or_default(scene: &Scene, c: Option<&pb::Camera>) -> Result<Camera> {
     match c {
         Some(_) => convert::camera(c, "camera"),
         None => {
@@ -49,7 +49,7 @@ fn timings(e: &Evaluation) -> pb::StageTimings {
 }
 
 /// Runs CPU-bound work off the async runtime, bounded by the evaluation semaphore.
-async fn run_blocking<T: Send + 'static>(
+pub(super) async fn run_blocking<T: Send + 'static>(
     state: &State,
     f: impl FnOnce() -> T + Send + 'static,
 ) -> Result<T, Status> {
@@ -65,7 +65,7 @@ async fn run_blocking<T: Send + 'static>(
 }
 
 /// The stored scene with a request's changes laid over it (for that request only).
-fn with_changes(scene: Arc<Scene>, changes: &SceneChanges) -> Result<Arc<Scene>> {
+pub(super) fn with_changes(scene: Arc<Scene>, changes: &SceneChanges) -> Result<Arc<Scene>> {
     if changes.is_empty() {
         Ok(scene)
     } else {

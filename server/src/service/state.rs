@@ -1,16 +1,58 @@
 //! Shared server state (mini-redis's `db`): the asset library, the scenes, and the
 //! semaphore that bounds concurrent evaluations.
+use super::convert::ResolvedFeature;
+use crate::control::WarpSession;
 use crate::error::{EngineError, Result};
 use crate::scene::library::AssetLibrary;
 use crate::scene::Scene;
-use std::sync::atomic::AtomicU64;
-use std::sync::{Arc, RwLock};
+use std::collections::HashMap;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Mutex, RwLock};
+use std::time::{Duration, Instant};
 use tokio::sync::Semaphore;
+use viswarp_proto::v1 as pb;
 
 /// Scenes a client may create.
 pub const MAX_USER_SCENES: usize = 256;
 /// Assets a client may upload.
 pub const MAX_USER_ASSETS: usize = 256;
+/// Open warp sessions (streams and WarpStep) at once.
+pub const MAX_SESSIONS: usize = 64;
+
+/// A warp session and what its frames need.
+pub struct SessionSlot {
+    pub inner: Mutex<SessionInner>,
+}
+
+pub struct SessionInner {
+    pub session: WarpSession,
+    pub scene: Arc<Scene>,
+    pub features: Vec<ResolvedFeature>,
+    pub idle: Duration,
+    pub last_used: Instant,
+    /// The last clip time, continued by `dt_s` when a frame has no pose.
+    pub clip: Option<pb::ClipTime>,
+}
+
+impl SessionSlot {
+    pub fn new(
+        session: WarpSession,
+        scene: Arc<Scene>,
+        features: Vec<ResolvedFeature>,
+        idle: Duration,
+    ) -> SessionSlot {
+        SessionSlot {
+            inner: Mutex::new(SessionInner {
+                session,
+                scene,
+                features,
+                idle,
+                last_used: Instant::now(),
+                clip: None,
+            }),
+        }
+    }
+}
 
 pub struct State {
     pub assets: RwLock<AssetLibrary>,
@@ -19,6 +61,8 @@ pub struct State {
     pub evaluations: Arc<Semaphore>,
     /// Counter behind generated `scene-<n>` ids.
     pub next_scene_id: AtomicU64,
+    pub sessions: Mutex<HashMap<String, Arc<SessionSlot>>>,
+    next_session_id: AtomicU64,
 }
 
 impl State {
@@ -30,7 +74,60 @@ impl State {
             scenes: RwLock::new(scenes.into_iter().map(Arc::new).collect()),
             evaluations: Arc::new(Semaphore::new(max_concurrent_evaluations)),
             next_scene_id: AtomicU64::new(0),
+            sessions: Mutex::new(HashMap::new()),
+            next_session_id: AtomicU64::new(0),
         })
+    }
+
+    /// Registers a session; sessions idle past their timeout are dropped first.
+    pub fn open_session(&self, slot: SessionSlot) -> Result<(String, Arc<SessionSlot>)> {
+        let mut map = self.sessions.lock().expect("sessions lock");
+        map.retain(|_, s| {
+            s.inner
+                .try_lock()
+                .map_or(true, |i| i.last_used.elapsed() < i.idle)
+        });
+        if map.len() >= MAX_SESSIONS {
+            return Err(EngineError::ResourceExhausted(format!(
+                "at most {MAX_SESSIONS} open warp sessions"
+            )));
+        }
+        let id = format!(
+            "ws-{}",
+            self.next_session_id.fetch_add(1, Ordering::Relaxed) + 1
+        );
+        let slot = Arc::new(slot);
+        map.insert(id.clone(), slot.clone());
+        Ok((id, slot))
+    }
+
+    /// A live session (expired ones are removed and reported missing).
+    pub fn session(&self, id: &str) -> Result<Arc<SessionSlot>> {
+        let mut map = self.sessions.lock().expect("sessions lock");
+        let expired = match map.get(id) {
+            None => {
+                return Err(EngineError::not_found(
+                    "session_id",
+                    format!("session '{id}' not found (closed or expired)"),
+                ))
+            }
+            Some(s) => s
+                .inner
+                .try_lock()
+                .is_ok_and(|i| i.last_used.elapsed() >= i.idle),
+        };
+        if expired {
+            map.remove(id);
+            return Err(EngineError::not_found(
+                "session_id",
+                format!("session '{id}' expired"),
+            ));
+        }
+        Ok(map[id].clone())
+    }
+
+    pub fn close_session(&self, id: &str) {
+        self.sessions.lock().expect("sessions lock").remove(id);
     }
 
     pub fn scene(&self, id: &str, field: &str) -> Result<Arc<Scene>> {

@@ -9,3 +9,4 @@ mod malformed;
 mod retarget;
 mod roles;
 mod serve;
+mod units;

@@ -1,0 +1,268 @@
+//! One warp session: units, targets and controller parameters fixed at configuration,
+//! ω carried from frame to frame.
+//!
+//! Enters: per frame the animation pose m(t) (local joint transforms), the camera and
+//! the scene. Leaves: ω, the warped pose θ = m(t) + Σ ω_k u_k, s, s*, diagnostics and
+//! per-stage timings. A frame's 2W + 1 evaluations (plus s(m(t)) when a target is
+//! relative) are independent and run in parallel with rayon.
+use super::{step, ControllerParams, Diagnostics, StepInput, Target, UnitLimits};
+use crate::error::{EngineError, Result};
+use crate::eval::{evaluate, FeatureQuery};
+use crate::features::FeatureKind;
+use crate::rig::{apply_units, Transform, WarpUnit};
+use crate::scene::Scene;
+use crate::trace::{Camera, PartId};
+use rayon::prelude::*;
+use std::time::Instant;
+
+/// What the controller does with a frame.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Mode {
+    /// The visual-servoing controller.
+    #[default]
+    Viswarp,
+    /// Measure only: ω stays 0.
+    None,
+}
+
+/// A feature with its target.
+#[derive(Clone, Debug)]
+pub struct TargetFeature {
+    pub query: FeatureQuery,
+    pub target: Target,
+}
+
+#[derive(Clone, Debug)]
+pub struct SessionConfig {
+    pub units: Vec<WarpUnit>,
+    pub targets: Vec<TargetFeature>,
+    pub params: ControllerParams,
+    pub mode: Mode,
+    /// Also measure s(m(t)) every frame and report it.
+    pub report_unwarped: bool,
+}
+
+#[derive(Clone, Copy, Debug, Default)]
+pub struct FrameTimes {
+    pub total_ms: f64,
+    /// Summed over evaluations (they run in parallel, so this exceeds wall time).
+    pub pose_ms: f64,
+    pub skin_ms: f64,
+    pub bvh_ms: f64,
+    pub trace_ms: f64,
+    pub features_ms: f64,
+    /// Wall time of the parallel evaluations.
+    pub evaluations_ms: f64,
+    pub solve_ms: f64,
+    pub evaluations: u32,
+}
+
+#[derive(Clone, Debug)]
+pub struct FrameResult {
+    pub omega: Vec<f64>,
+    /// ω after this frame minus ω before it.
+    pub delta_omega: Vec<f64>,
+    /// θ = m(t) + Σ ω_k u_k with the new ω.
+    pub warped: Vec<Transform>,
+    /// s(θ) measured this frame (before the last step), in target order.
+    pub s: Vec<f64>,
+    pub perceived_pixels: Vec<u64>,
+    pub s_star: Vec<f64>,
+    pub unwarped: Option<Vec<f64>>,
+    pub diagnostics: Diagnostics,
+    pub iterations: u32,
+    pub times: FrameTimes,
+    pub primary_rays: u64,
+    pub shadow_rays: u64,
+}
+
+pub struct WarpSession {
+    pub config: SessionConfig,
+    pub omega: Vec<f64>,
+    limits: Vec<UnitLimits>,
+    /// The previous frame's final mask (motion coverage).
+    previous: Option<Vec<PartId>>,
+}
+
+impl WarpSession {
+    pub fn new(config: SessionConfig) -> Result<WarpSession> {
+        config.params.validate()?;
+        if config.units.is_empty() && config.mode == Mode::Viswarp {
+            return Err(EngineError::invalid(
+                "config.units",
+                "a session needs at least one warping unit",
+            ));
+        }
+        if config.targets.is_empty() {
+            return Err(EngineError::invalid(
+                "config.targets",
+                "a session needs at least one feature target",
+            ));
+        }
+        for (k, t) in config.targets.iter().enumerate() {
+            t.target.validate(k)?;
+        }
+        let limits = config
+            .units
+            .iter()
+            .map(|u| UnitLimits {
+                min_rad: u.min_rad as f64,
+                max_rad: u.max_rad as f64,
+                stiffness: u.stiffness as f64,
+            })
+            .collect();
+        Ok(WarpSession {
+            omega: vec![0.0; config.units.len()],
+            limits,
+            previous: None,
+            config,
+        })
+    }
+
+    /// Back to ω = 0 and no previous mask.
+    pub fn reset(&mut self) {
+        self.omega.iter_mut().for_each(|w| *w = 0.0);
+        self.previous = None;
+    }
+
+    fn needs_motion_mask(&self) -> bool {
+        self.config
+            .targets
+            .iter()
+            .any(|t| t.query.kind == FeatureKind::MotionCoverage)
+    }
+
+    /// Runs `iterations_per_frame` control steps on the animation pose `m`.
+    pub fn frame(
+        &mut self,
+        scene: &Scene,
+        m: &[Transform],
+        camera: &Camera,
+    ) -> Result<FrameResult> {
+        let t0 = Instant::now();
+        let queries: Vec<FeatureQuery> = self.config.targets.iter().map(|t| t.query).collect();
+        let targets: Vec<Target> = self.config.targets.iter().map(|t| t.target).collect();
+        let w = self.config.units.len();
+        let q = queries.len();
+        let h = self.config.params.h_rad;
+        let needs_unwarped =
+            self.config.report_unwarped || targets.iter().any(|t| t.needs_unwarped());
+        let start = self.omega.clone();
+        let mut times = FrameTimes::default();
+        let (mut primary, mut shadow) = (0u64, 0u64);
+        let mut last = None;
+        let iterations = if self.config.mode == Mode::None {
+            1
+        } else {
+            self.config.params.iterations_per_frame.max(1)
+        };
+        let mut unwarped_values: Option<Vec<f64>> = None;
+        for it in 0..iterations {
+            // Evaluation 0: θ; 1..=2W: θ ± h e_k; last: m(t) when needed (first iteration only).
+            let want_unwarped = needs_unwarped && it == 0;
+            let control = self.config.mode == Mode::Viswarp;
+            let n = 1 + if control { 2 * w } else { 0 } + want_unwarped as usize;
+            let omegas: Vec<Option<Vec<f64>>> = (0..n)
+                .map(|i| {
+                    if i == 0 {
+                        Some(self.omega.clone())
+                    } else if control && i <= 2 * w {
+                        let (k, sign) = ((i - 1) / 2, if (i - 1) % 2 == 0 { 1.0 } else { -1.0 });
+                        let mut o = self.omega.clone();
+                        o[k] += sign * h;
+                        Some(o)
+                    } else {
+                        None // the unwarped pose
+                    }
+                })
+                .collect();
+            let te = Instant::now();
+            let units = &self.config.units;
+            let previous = self.previous.as_deref();
+            let evals: Vec<_> = omegas
+                .par_iter()
+                .map(|o| {
+                    let mut pose = m.to_vec();
+                    if let Some(o) = o {
+                        apply_units(m, units, o, &mut pose);
+                    }
+                    evaluate(scene, &pose, camera, &queries, previous)
+                })
+                .collect();
+            times.evaluations_ms += te.elapsed().as_secs_f64() * 1e3;
+            times.evaluations += n as u32;
+            for e in &evals {
+                times.pose_ms += e.times.pose_ms;
+                times.skin_ms += e.times.skin_ms;
+                times.bvh_ms += e.times.bvh_ms;
+                times.trace_ms += e.times.trace_ms;
+                times.features_ms += e.times.features_ms;
+                primary += e.stats.primary_rays;
+                shadow += e.stats.shadow_rays;
+            }
+            let s: Vec<f64> = evals[0].values.iter().map(|v| v.value).collect();
+            let px: Vec<u64> = evals[0].values.iter().map(|v| v.perceived_pixels).collect();
+            if want_unwarped {
+                unwarped_values = Some(evals[n - 1].values.iter().map(|v| v.value).collect());
+            }
+            if !control {
+                let ds_max = self.config.params.ds_max;
+                let unwarped = unwarped_values.as_deref();
+                let s_star = targets
+                    .iter()
+                    .enumerate()
+                    .map(|(j, t)| t.resolve(unwarped.map(|u| u[j]), s[j], ds_max))
+                    .collect();
+                last = Some((s, px, s_star, Diagnostics::default()));
+                break;
+            }
+            let (mut s_plus, mut s_minus) = (vec![0.0; w * q], vec![0.0; w * q]);
+            for k in 0..w {
+                for (j, v) in evals[1 + 2 * k].values.iter().enumerate() {
+                    s_plus[k * q + j] = v.value;
+                }
+                for (j, v) in evals[2 + 2 * k].values.iter().enumerate() {
+                    s_minus[k * q + j] = v.value;
+                }
+            }
+            let ts = Instant::now();
+            let out = step(&StepInput {
+                s: &s,
+                s_plus: &s_plus,
+                s_minus: &s_minus,
+                s_unwarped: unwarped_values.as_deref(),
+                targets: &targets,
+                omega: &self.omega,
+                limits: &self.limits,
+                params: &self.config.params,
+            })?;
+            times.solve_ms += ts.elapsed().as_secs_f64() * 1e3;
+            self.omega = out.omega;
+            last = Some((s, px, out.s_star, out.diagnostics));
+        }
+        let (s, perceived_pixels, s_star, diagnostics) = last.expect("at least one iteration");
+        let mut warped = m.to_vec();
+        apply_units(m, &self.config.units, &self.omega, &mut warped);
+        // The final warped mask, for the next frame's motion coverage.
+        if self.needs_motion_mask() {
+            let e = evaluate(scene, &warped, camera, &queries, None);
+            times.evaluations += 1;
+            self.previous = Some(e.samples.perceived_parts());
+        }
+        times.total_ms = t0.elapsed().as_secs_f64() * 1e3;
+        Ok(FrameResult {
+            delta_omega: self.omega.iter().zip(&start).map(|(a, b)| a - b).collect(),
+            omega: self.omega.clone(),
+            warped,
+            s,
+            perceived_pixels,
+            s_star,
+            unwarped: unwarped_values,
+            diagnostics,
+            iterations,
+            times,
+            primary_rays: primary,
+            shadow_rays: shadow,
+        })
+    }
+}
