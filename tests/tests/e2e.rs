@@ -554,15 +554,16 @@ fn bad_input_gets_a_clear_status_and_never_kills_the_server() {
 
         // RPCs of later issues say so.
         let err = client
-            .warp_step(pb::WarpStepRequest::default())
+            .warp_clip(pb::WarpClipRequest::default())
             .await
             .unwrap_err();
         assert_eq!(err.code(), Some(Code::Unimplemented));
+        assert!(err.to_string().contains("not implemented yet"), "{err}");
         let err = client
             .warp_step(pb::WarpStepRequest::default())
             .await
             .unwrap_err();
-        assert!(err.to_string().contains("not implemented yet"), "{err}");
+        assert_eq!(err.code(), Some(Code::InvalidArgument), "{err}");
     });
     assert!(server.is_running(), "the server survived every bad request");
 }
@@ -1108,5 +1109,191 @@ fn an_uploaded_bvh_clip_drives_the_builtin_character() {
             "the stick figure is seen: {:?}",
             seen.values[0]
         );
+    });
+}
+
+fn arm_units(side: &str) -> Vec<pb::WarpUnitSpec> {
+    let base = if side == "right" { 15 } else { 7 };
+    (base..base + 5)
+        .map(|n| pb::WarpUnitSpec {
+            unit: Some(pb::warp_unit_spec::Unit::Standard(n)),
+            ..Default::default()
+        })
+        .collect()
+}
+
+fn maximize(parts: &[&str]) -> pb::FeatureTarget {
+    pb::FeatureTarget {
+        feature: Some(feature(pb::FeatureKind::Coverage, parts)),
+        target: Some(pb::feature_target::Target::Direction(
+            pb::TargetDirection::Maximize as i32,
+        )),
+        weight: 1.0,
+    }
+}
+
+#[test]
+fn warp_session_raises_the_hand_behind_the_pillar_frame_by_frame() {
+    let server = ServerProcess::start().unwrap();
+    rt().block_on(async {
+        let client = server.client().await.unwrap();
+        let config = pb::WarpConfig {
+            scene_id: "pillar".into(),
+            units: arm_units("right"),
+            targets: vec![maximize(&["hand_r"])],
+            controller: Some(pb::ControllerParams { ds_max: Some(0.002), max_step_rad: Some(0.15), h_rad: Some(0.05), ..Default::default() }),
+            report_unwarped: true,
+            ..Default::default()
+        };
+        let mut session = client.warp_session(config).await.unwrap();
+        let units = session.started().units.clone();
+        assert_eq!(units.len(), 5);
+        assert!(units.iter().all(|u| u.name.starts_with("right_")), "{:?}", units.iter().map(|u| &u.name).collect::<Vec<_>>());
+        let (mut first_warped, mut last) = (None, None);
+        for k in 0..20u64 {
+            let r = session
+                .frame(pb::WarpFrame {
+                    frame_index: k,
+                    pose: Some(clip_pose("wave_right", 0.5, true)),
+                    camera: Some(camera_look_at(CAM_POS, CAM_TARGET, FOV, 64, 64)),
+                    ..Default::default()
+                })
+                .await
+                .unwrap();
+            assert_eq!(r.frame_index, k);
+            assert_eq!(r.omega.len(), 5);
+            for (w, u) in r.omega.iter().zip(&units) {
+                assert!(*w >= u.min_rad as f64 - 1e-9 && *w <= u.max_rad as f64 + 1e-9, "ω within limits");
+            }
+            // Only the right arm's joints are warped.
+            for jr in &r.warped_rotations {
+                assert!(["upper_arm_r", "forearm_r"].contains(&jr.joint.as_str()), "{}", jr.joint);
+            }
+            let t = r.timings.as_ref().unwrap();
+            assert_eq!(t.evaluations, 1 + 2 * 5 + 1, "2W + 1 evaluations plus the unwarped reference");
+            if k == 0 {
+                first_warped = Some(r.features[0].perceived_pixels);
+            }
+            last = Some(r);
+        }
+        let last = last.unwrap();
+        let unwarped = last.unwarped_features[0].value;
+        println!(
+            "hand_r coverage behind the pillar at 64²: unwarped {:.5}, frame 0 {} px, frame 19 {:.5} ({} px); ω = {:?}",
+            unwarped,
+            first_warped.unwrap(),
+            last.features[0].value,
+            last.features[0].perceived_pixels,
+            last.omega
+        );
+        assert!(last.features[0].value > unwarped * 1.3, "the warp shows more of the hand");
+        assert!(last.omega.iter().any(|w| w.abs() > 0.01));
+    });
+}
+
+#[test]
+fn warp_step_is_the_unary_twin_and_sessions_close() {
+    let server = ServerProcess::start().unwrap();
+    rt().block_on(async {
+        let client = server.client().await.unwrap();
+        let frame = |k: u64| pb::WarpFrame {
+            frame_index: k,
+            pose: Some(clip_pose("talk", 1.0, true)),
+            camera: Some(camera_look_at(CAM_POS, CAM_TARGET, FOV, 48, 48)),
+            ..Default::default()
+        };
+        // Targets equal to the unwarped values: ω stays 0.
+        let config = pb::WarpConfig {
+            scene_id: "open_room".into(),
+            units: arm_units("left"),
+            targets: vec![pb::FeatureTarget {
+                feature: Some(feature(
+                    pb::FeatureKind::HExtension,
+                    &["hand_l", "forearm_l"],
+                )),
+                target: Some(pb::feature_target::Target::DeltaFromUnwarped(0.0)),
+                weight: 1.0,
+            }],
+            ..Default::default()
+        };
+        let first = client
+            .warp_step(pb::WarpStepRequest {
+                session: Some(pb::warp_step_request::Session::Config(config)),
+                frame: Some(frame(0)),
+                close_session: false,
+            })
+            .await
+            .unwrap();
+        let id = first.session_id.clone();
+        assert!(first.started.is_some());
+        let r = first.result.unwrap();
+        assert!(
+            r.omega.iter().all(|&w| w == 0.0),
+            "targets equal to the unwarped values leave ω at 0: {:?}",
+            r.omega
+        );
+        let next = client
+            .warp_step(pb::WarpStepRequest {
+                session: Some(pb::warp_step_request::Session::SessionId(id.clone())),
+                frame: Some(frame(1)),
+                close_session: true,
+            })
+            .await
+            .unwrap();
+        assert!(next.result.unwrap().omega.iter().all(|&w| w == 0.0));
+        let gone = client
+            .warp_step(pb::WarpStepRequest {
+                session: Some(pb::warp_step_request::Session::SessionId(id)),
+                frame: Some(frame(2)),
+                close_session: false,
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(gone.code(), Some(Code::NotFound));
+
+        // Bad configurations are named.
+        let bad = |c: pb::WarpConfig| pb::WarpStepRequest {
+            session: Some(pb::warp_step_request::Session::Config(c)),
+            frame: None,
+            close_session: true,
+        };
+        let cases = [
+            (
+                pb::WarpConfig {
+                    scene_id: "open_room".into(),
+                    ..Default::default()
+                },
+                "config.targets",
+            ),
+            (
+                pb::WarpConfig {
+                    scene_id: "open_room".into(),
+                    targets: vec![maximize(&["head"])],
+                    controller: Some(pb::ControllerParams {
+                        gain: Some(5.0),
+                        ..Default::default()
+                    }),
+                    ..Default::default()
+                },
+                "controller.gain",
+            ),
+            (
+                pb::WarpConfig {
+                    scene_id: "open_room".into(),
+                    targets: vec![maximize(&["head"])],
+                    units: vec![pb::WarpUnitSpec {
+                        unit: Some(pb::warp_unit_spec::Unit::Standard(99)),
+                        ..Default::default()
+                    }],
+                    ..Default::default()
+                },
+                "config.units[0].standard",
+            ),
+        ];
+        for (c, field) in cases {
+            let err = client.warp_step(bad(c)).await.unwrap_err();
+            assert_eq!(err.code(), Some(Code::InvalidArgument), "{err}");
+            assert!(err.to_string().contains(field), "{err} names {field}");
+        }
     });
 }
