@@ -1251,6 +1251,33 @@ fn warp_step_is_the_unary_twin_and_sessions_close() {
             .unwrap_err();
         assert_eq!(gone.code(), Some(Code::NotFound));
 
+        // A session idle past its timeout is freed.
+        let short = pb::WarpConfig {
+            scene_id: "open_room".into(),
+            targets: vec![maximize(&["head"])],
+            units: arm_units("left"),
+            idle_timeout_s: 1.0,
+            ..Default::default()
+        };
+        let idle = client
+            .warp_step(pb::WarpStepRequest {
+                session: Some(pb::warp_step_request::Session::Config(short)),
+                frame: None,
+                close_session: false,
+            })
+            .await
+            .unwrap();
+        tokio::time::sleep(std::time::Duration::from_millis(2500)).await;
+        let expired = client
+            .warp_step(pb::WarpStepRequest {
+                session: Some(pb::warp_step_request::Session::SessionId(idle.session_id)),
+                frame: Some(frame(0)),
+                close_session: false,
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(expired.code(), Some(Code::NotFound), "{expired}");
+
         // Bad configurations are named.
         let bad = |c: pb::WarpConfig| pb::WarpStepRequest {
             session: Some(pb::warp_step_request::Session::Config(c)),

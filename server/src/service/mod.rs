@@ -95,6 +95,21 @@ pub async fn serve(
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1alpha()?;
 
+    // Idle warp sessions are freed within a second of their timeout.
+    let reaper = {
+        let state = state.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(Duration::from_secs(1));
+            loop {
+                tick.tick().await;
+                let n = state.reap_sessions();
+                if n > 0 {
+                    tracing::info!(sessions = n, "idle warp sessions freed");
+                }
+            }
+        })
+    };
+
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let router = tonic::transport::Server::builder()
         .add_service(health_service)
@@ -135,6 +150,7 @@ pub async fn serve(
         .set_service_status("", tonic_health::ServingStatus::NotServing)
         .await;
     let _ = stop_tx.send(());
+    reaper.abort();
     match tokio::time::timeout(SHUTDOWN_GRACE, server).await {
         Ok(r) => r.map_err(Into::into),
         Err(_) => {

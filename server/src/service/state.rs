@@ -79,14 +79,22 @@ impl State {
         })
     }
 
-    /// Registers a session; sessions idle past their timeout are dropped first.
-    pub fn open_session(&self, slot: SessionSlot) -> Result<(String, Arc<SessionSlot>)> {
+    /// Drops sessions idle past their timeout (a session busy with a frame is not idle).
+    pub fn reap_sessions(&self) -> usize {
         let mut map = self.sessions.lock().expect("sessions lock");
+        let before = map.len();
         map.retain(|_, s| {
             s.inner
                 .try_lock()
                 .map_or(true, |i| i.last_used.elapsed() < i.idle)
         });
+        before - map.len()
+    }
+
+    /// Registers a session; sessions idle past their timeout are dropped first.
+    pub fn open_session(&self, slot: SessionSlot) -> Result<(String, Arc<SessionSlot>)> {
+        self.reap_sessions();
+        let mut map = self.sessions.lock().expect("sessions lock");
         if map.len() >= MAX_SESSIONS {
             return Err(EngineError::ResourceExhausted(format!(
                 "at most {MAX_SESSIONS} open warp sessions"
