@@ -25,6 +25,7 @@
 pub mod control;
 pub mod error;
 pub mod eval;
+pub mod export;
 pub mod features;
 pub mod rig;
 pub mod scene;

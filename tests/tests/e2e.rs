@@ -1324,3 +1324,151 @@ fn warp_step_is_the_unary_twin_and_sessions_close() {
         }
     });
 }
+
+#[test]
+fn warp_clip_exports_a_valid_gltf_and_bvh() {
+    use viswarp_server::scene::bvh::parse_bvh;
+    use viswarp_server::scene::import::import_gltf;
+    let server = ServerProcess::start().unwrap();
+    rt().block_on(async {
+        let client = server.client().await.unwrap();
+        let config = pb::WarpConfig {
+            scene_id: "pillar".into(),
+            units: arm_units("right"),
+            targets: vec![maximize(&["hand_r"])],
+            controller: Some(pb::ControllerParams {
+                ds_max: Some(0.002),
+                max_step_rad: Some(0.15),
+                h_rad: Some(0.05),
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        let camera = camera_look_at(CAM_POS, CAM_TARGET, FOV, 48, 48);
+        let request = pb::WarpClipRequest {
+            config: Some(config),
+            clip: "wave_right".into(),
+            frame_rate_hz: 10.0,
+            camera_source: Some(pb::warp_clip_request::CameraSource::FixedCamera(
+                camera,
+            )),
+            ..Default::default()
+        };
+        let reply = client.warp_clip(request.clone()).await.unwrap();
+        // wave_right lasts 2 s: ceil(2 · 10) + 1 frames, 0.1 s apart.
+        let n = 21;
+        assert_eq!(reply.frames.len(), n);
+        assert_eq!(reply.frame_rate_hz, 10.0);
+        assert_eq!(reply.units.len(), 5);
+        for (i, f) in reply.frames.iter().enumerate() {
+            assert_eq!(f.frame as usize, i);
+            assert!((f.time_s - i as f32 * 0.1).abs() < 1e-5, "{}", f.time_s);
+            assert_eq!((f.unwarped.len(), f.warped.len(), f.targets.len()), (1, 1, 1));
+            assert_eq!(f.omega.len(), 5);
+            for (w, u) in f.omega.iter().zip(&reply.units) {
+                assert!(*w >= u.min_rad as f64 - 1e-9 && *w <= u.max_rad as f64 + 1e-9);
+            }
+        }
+        let t = reply.timings.as_ref().unwrap();
+        assert_eq!(t.evaluations as usize, n * (1 + 2 * 5 + 1 + 1), "2W + 1, m(t) and the exported θ per frame");
+
+        // The GLB imports, with the skeleton and the warped animation.
+        let asset = import_gltf(&reply.gltf).expect("the GLB imports");
+        assert!(asset.skeleton.find("hand_r").is_some());
+        let clip = asset
+            .clips
+            .iter()
+            .find(|c| c.name == "wave_right_warped")
+            .expect("an animation named wave_right_warped");
+        assert!((clip.duration - 2.0).abs() < 1e-5);
+        // The BVH parses with the same frames and agrees with the GLB.
+        let bvh = parse_bvh(std::str::from_utf8(&reply.bvh).unwrap()).expect("the BVH parses");
+        assert_eq!(bvh.frames.len(), n);
+        assert!((bvh.frame_time_s - 0.1).abs() < 1e-6);
+        let (g, b) = (
+            asset.skeleton.find("upper_arm_r").unwrap(),
+            bvh.skeleton.find("upper_arm_r").unwrap(),
+        );
+        let mut moved = 0.0f32;
+        for i in 0..n {
+            let mut pose = asset.skeleton.rest.clone();
+            clip.sample(i as f32 * 0.1, &mut pose);
+            let q = bvh.frame_locals(i, 1.0)[b].rotation;
+            assert!(
+                pose[g].rotation.dot(q).abs() > 1.0 - 1e-6,
+                "frame {i}: GLB and BVH agree on upper_arm_r"
+            );
+            moved = moved.max(pose[g].rotation.angle_between(asset.skeleton.rest[g].rotation));
+        }
+        assert!(moved > 0.1, "the arm waves");
+
+        // The warp shows more of the hand over the clip.
+        let mean = |f: fn(&pb::ClipFrameFeatures) -> f64| {
+            reply.frames.iter().map(f).sum::<f64>() / n as f64
+        };
+        let unwarped = mean(|f| f.unwarped[0].value);
+        let warped = mean(|f| f.warped[0].value);
+        println!(
+            "WarpClip wave_right @10 Hz, 48²: hand_r coverage unwarped {unwarped:.5}, warped {warped:.5}; \
+             GLB {} B, BVH {} B, {:.0} ms",
+            reply.gltf.len(),
+            reply.bvh.len(),
+            t.total_ms
+        );
+        assert!(warped >= unwarped, "warped {warped} < unwarped {unwarped}");
+        assert!(reply.frames.iter().any(|f| f.omega.iter().any(|w| w.abs() > 0.01)));
+
+        // A camera track over part of the clip.
+        let key = |t: f32, x: f32| pb::CameraKey {
+            time_s: t,
+            camera: Some(camera_look_at([x, 1.5, 3.2], CAM_TARGET, FOV, 48, 48)),
+        };
+        let part = client
+            .warp_clip(pb::WarpClipRequest {
+                start_s: 0.5,
+                end_s: 1.0,
+                camera_source: Some(pb::warp_clip_request::CameraSource::CameraTrack(
+                    pb::CameraTrack {
+                        keys: vec![key(0.5, -0.5), key(1.0, 0.5)],
+                    },
+                )),
+                iterations_per_frame: Some(2),
+                ..request.clone()
+            })
+            .await
+            .unwrap();
+        assert_eq!(part.frames.len(), 6);
+        assert!((part.frames[5].time_s - 1.0).abs() < 1e-5);
+        assert_eq!(part.frames[0].diagnostics.as_ref().unwrap().iterations, 2);
+        assert_eq!(parse_bvh(std::str::from_utf8(&part.bvh).unwrap()).unwrap().frames.len(), 6);
+
+        // Bad requests name the field.
+        let cases = [
+            (pb::WarpClipRequest { frame_rate_hz: 500.0, ..request.clone() }, "frame_rate_hz"),
+            (pb::WarpClipRequest { clip: "nope".into(), ..request.clone() }, "clip"),
+            (pb::WarpClipRequest { config: None, ..request.clone() }, "config"),
+            (pb::WarpClipRequest { start_s: 1.0, end_s: 0.5, ..request.clone() }, "end_s"),
+            (pb::WarpClipRequest { start_s: 5.0, ..request.clone() }, "start_s"),
+            (pb::WarpClipRequest { iterations_per_frame: Some(17), ..request.clone() }, "iterations_per_frame"),
+            (
+                pb::WarpClipRequest {
+                    camera_source: Some(pb::warp_clip_request::CameraSource::CameraTrack(
+                        pb::CameraTrack { keys: vec![key(1.0, 0.0), key(0.5, 0.0)] },
+                    )),
+                    ..request.clone()
+                },
+                "camera_track.keys[1].time_s",
+            ),
+        ];
+        for (req, field) in cases {
+            let err = client.warp_clip(req).await.unwrap_err();
+            assert_eq!(err.code(), Some(Code::InvalidArgument), "{err}");
+            assert!(err.to_string().contains(field), "{err} names {field}");
+        }
+        let err = client
+            .warp_clip(pb::WarpClipRequest { clip_asset_id: "some-asset".into(), ..request.clone() })
+            .await
+            .unwrap_err();
+        assert_eq!(err.code(), Some(Code::Unimplemented), "{err}");
+    });
+}

@@ -1,6 +1,7 @@
 //! WarpService: `WarpSession` (bidirectional stream) and its unary twin `WarpStep`.
 //! A session's state lives in [`State::sessions`] until its stream ends, it is closed,
-//! or it idles past its timeout. `WarpClip` arrives with the offline-warping work.
+//! or it idles past its timeout. `WarpClip` warps a whole clip offline with a private
+//! session and exports the result as GLB and BVH ([`crate::export`]).
 use super::convert::{self, ResolvedFeature};
 use super::perception::{camera_or_default, run_blocking, with_changes};
 use super::state::{SessionSlot, State};
@@ -9,9 +10,11 @@ use crate::control::{
     ControllerParams, Mode, SessionConfig, Target, TargetFeature, TargetKind, WarpSession,
 };
 use crate::error::{EngineError, Result};
+use crate::eval::evaluate;
 use crate::rig::{custom_unit, standard_unit, standard_units, AxisFrame, StandardUnit, WarpUnit};
 use crate::scene::Scene;
-use glam::Vec3;
+use crate::trace::Camera;
+use glam::{Quat, Vec3};
 use std::pin::Pin;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -208,85 +211,15 @@ fn open(
     state: &State,
     c: &pb::WarpConfig,
 ) -> Result<(String, Arc<SessionSlot>, pb::WarpSessionStarted)> {
-    let scene = state.scene(&c.scene_id, "config.scene_id")?;
-    let units = units(&scene, &c.units)?;
-    let (targets, resolved) = targets(&scene, &c.targets)?;
-    let (params, mode) = params(c.controller.as_ref())?;
-    let idle = if c.idle_timeout_s == 0.0 {
-        DEFAULT_IDLE
-    } else if c.idle_timeout_s.is_finite()
-        && c.idle_timeout_s > 0.0
-        && c.idle_timeout_s <= MAX_IDLE_S
-    {
-        Duration::from_secs_f32(c.idle_timeout_s)
-    } else {
-        return Err(EngineError::invalid(
-            "config.idle_timeout_s",
-            format!("must be in (0, {MAX_IDLE_S}] seconds"),
-        ));
-    };
-    let started = pb::WarpSessionStarted {
-        session_id: String::new(),
-        units: units
-            .iter()
-            .enumerate()
-            .map(|(k, u)| pb::ResolvedUnit {
-                index: k as u32,
-                name: u.name.clone(),
-                standard: u.standard.map_or(0, |s| s.number()),
-                dofs: u
-                    .dofs
-                    .iter()
-                    .map(|d| {
-                        let a = d.joint_local_axis(&scene.character.skeleton);
-                        pb::JointAxisWeight {
-                            joint: scene.character.skeleton.names[d.joint].clone(),
-                            axis: Some(pb::Vec3 {
-                                x: a.x,
-                                y: a.y,
-                                z: a.z,
-                            }),
-                            weight: d.weight,
-                        }
-                    })
-                    .collect(),
-                min_rad: u.min_rad,
-                max_rad: u.max_rad,
-                stiffness: u.stiffness,
-            })
-            .collect(),
-        target_names: resolved.iter().map(|r| r.name.clone()).collect(),
-        controller: Some(pb::ControllerParams {
-            gain: Some(params.gain),
-            ds_max: Some(params.ds_max),
-            h_rad: Some(params.h_rad),
-            max_step_rad: Some(params.max_step_rad),
-            lambda_max: Some(params.lambda_max),
-            sigma_threshold: Some(params.sigma_threshold),
-            null_space_gain: Some(params.null_space_gain),
-            iterations_per_frame: Some(params.iterations_per_frame),
-            mode: if mode == Mode::None {
-                pb::ControllerMode::None
-            } else {
-                pb::ControllerMode::Viswarp
-            } as i32,
-        }),
-        idle_timeout_s: idle.as_secs_f32(),
-    };
-    let session = WarpSession::new(SessionConfig {
-        units,
-        targets,
-        params,
-        mode,
-        report_unwarped: c.report_unwarped,
-    })?;
-    let (id, slot) = state.open_session(SessionSlot::new(session, scene, resolved, idle))?;
+    let p = prepare(state, c)?;
+    let session = WarpSession::new(p.config)?;
+    let (id, slot) = state.open_session(SessionSlot::new(session, p.scene, p.resolved, p.idle))?;
     Ok((
         id.clone(),
         slot,
         pb::WarpSessionStarted {
             session_id: id,
-            ..started
+            ..p.started
         },
     ))
 }
@@ -507,11 +440,550 @@ impl WarpService for Warp {
 
     async fn warp_clip(
         &self,
-        _: Request<pb::WarpClipRequest>,
+        request: Request<pb::WarpClipRequest>,
     ) -> Result<Response<pb::WarpClipResponse>, Status> {
-        Err(unimplemented(
-            "WarpClip",
-            "warping-units and controller issue",
-        ))
+        let t0 = Instant::now();
+        let req = request.into_inner();
+        if !req.clip_asset_id.is_empty() {
+            return Err(unimplemented(
+                "WarpClip with clip_asset_id",
+                "meanwhile create a scene with the asset in clip_asset_ids and name its clip in `clip`",
+            ));
+        }
+        let plan = clip_plan(&self.state, &req)?;
+        let mut reply = run_blocking(&self.state, move || run_clip(plan)).await??;
+        if let Some(t) = reply.timings.as_mut() {
+            t.total_ms = t0.elapsed().as_secs_f64() * 1e3;
+        }
+        Ok(Response::new(reply))
     }
+}
+
+/// A validated configuration: everything a session needs, not yet registered.
+struct Prepared {
+    scene: Arc<Scene>,
+    config: SessionConfig,
+    resolved: Vec<ResolvedFeature>,
+    idle: Duration,
+    /// The started message without a session id.
+    started: pb::WarpSessionStarted,
+}
+
+/// Validates a configuration (scene, units, targets, controller, idle timeout) and
+/// resolves it, without opening a session: [`open`] registers one, `WarpClip` runs one
+/// privately.
+fn prepare(state: &State, c: &pb::WarpConfig) -> Result<Prepared> {
+    let scene = state.scene(&c.scene_id, "config.scene_id")?;
+    let units = units(&scene, &c.units)?;
+    let (targets, resolved) = targets(&scene, &c.targets)?;
+    let (params, mode) = params(c.controller.as_ref())?;
+    let idle = if c.idle_timeout_s == 0.0 {
+        DEFAULT_IDLE
+    } else if c.idle_timeout_s.is_finite()
+        && c.idle_timeout_s > 0.0
+        && c.idle_timeout_s <= MAX_IDLE_S
+    {
+        Duration::from_secs_f32(c.idle_timeout_s)
+    } else {
+        return Err(EngineError::invalid(
+            "config.idle_timeout_s",
+            format!("must be in (0, {MAX_IDLE_S}] seconds"),
+        ));
+    };
+    let started = pb::WarpSessionStarted {
+        session_id: String::new(),
+        units: units
+            .iter()
+            .enumerate()
+            .map(|(k, u)| pb::ResolvedUnit {
+                index: k as u32,
+                name: u.name.clone(),
+                standard: u.standard.map_or(0, |s| s.number()),
+                dofs: u
+                    .dofs
+                    .iter()
+                    .map(|d| {
+                        let a = d.joint_local_axis(&scene.character.skeleton);
+                        pb::JointAxisWeight {
+                            joint: scene.character.skeleton.names[d.joint].clone(),
+                            axis: Some(pb::Vec3 {
+                                x: a.x,
+                                y: a.y,
+                                z: a.z,
+                            }),
+                            weight: d.weight,
+                        }
+                    })
+                    .collect(),
+                min_rad: u.min_rad,
+                max_rad: u.max_rad,
+                stiffness: u.stiffness,
+            })
+            .collect(),
+        target_names: resolved.iter().map(|r| r.name.clone()).collect(),
+        controller: Some(pb::ControllerParams {
+            gain: Some(params.gain),
+            ds_max: Some(params.ds_max),
+            h_rad: Some(params.h_rad),
+            max_step_rad: Some(params.max_step_rad),
+            lambda_max: Some(params.lambda_max),
+            sigma_threshold: Some(params.sigma_threshold),
+            null_space_gain: Some(params.null_space_gain),
+            iterations_per_frame: Some(params.iterations_per_frame),
+            mode: if mode == Mode::None {
+                pb::ControllerMode::None
+            } else {
+                pb::ControllerMode::Viswarp
+            } as i32,
+        }),
+        idle_timeout_s: idle.as_secs_f32(),
+    };
+    Ok(Prepared {
+        config: SessionConfig {
+            units,
+            targets,
+            params,
+            mode,
+            report_unwarped: c.report_unwarped,
+        },
+        scene,
+        resolved,
+        idle,
+        started,
+    })
+}
+
+/// Most output frames of one `WarpClip`.
+const MAX_CLIP_FRAMES: usize = 10_000;
+/// Most keys of a `WarpClip` camera track.
+const MAX_CAMERA_KEYS: usize = 10_000;
+/// Highest `WarpClip` output rate, Hz.
+const MAX_CLIP_RATE_HZ: f64 = 240.0;
+
+/// How a camera-track key is oriented.
+#[derive(Clone, Copy)]
+enum KeyView {
+    LookAt {
+        target: Vec3,
+        up: Vec3,
+    },
+    /// A rotation (slerped via the key's camera).
+    Rotation,
+}
+
+/// One validated camera-track key.
+struct CameraKey {
+    time_s: f32,
+    position: Vec3,
+    view: KeyView,
+    fov_y_deg: f32,
+    camera: Camera,
+}
+
+/// The observer of a `WarpClip`.
+enum ClipCamera {
+    Fixed(Camera),
+    Track(Vec<CameraKey>),
+}
+
+/// A validated `WarpClip` request.
+struct ClipPlan {
+    prepared: Prepared,
+    clip: String,
+    changes: crate::scene::SceneChanges,
+    /// None: the scene's default camera.
+    camera: Option<ClipCamera>,
+    rate_hz: f64,
+    /// Clip time of every output frame, seconds.
+    times: Vec<f64>,
+    start_s: f64,
+}
+
+/// The clip's key rate: (keys − 1) / duration of its densest track, 30 Hz when unknown,
+/// at most 240 Hz.
+fn native_rate_hz(clip: &crate::rig::Clip) -> f64 {
+    let keys = clip.tracks.iter().map(|t| t.times.len()).max().unwrap_or(0);
+    if clip.duration > 0.0 && keys > 1 {
+        ((keys - 1) as f64 / clip.duration as f64).min(MAX_CLIP_RATE_HZ)
+    } else {
+        30.0
+    }
+}
+
+/// A camera's camera-to-world rotation (looks along local −Z, +Y up).
+fn camera_rotation(c: &Camera) -> Quat {
+    Quat::from_mat3(&glam::Mat3::from_cols(c.right, c.up, -c.forward)).normalize()
+}
+
+/// Validates a camera track: keys strictly increasing in time, one raster.
+fn camera_track(track: &pb::CameraTrack) -> Result<Vec<CameraKey>> {
+    if track.keys.is_empty() || track.keys.len() > MAX_CAMERA_KEYS {
+        return Err(EngineError::invalid(
+            "camera_track.keys",
+            format!(
+                "must hold 1..={MAX_CAMERA_KEYS} keys, got {}",
+                track.keys.len()
+            ),
+        ));
+    }
+    let mut keys: Vec<CameraKey> = Vec::with_capacity(track.keys.len());
+    for (k, key) in track.keys.iter().enumerate() {
+        let f = format!("camera_track.keys[{k}]");
+        if !key.time_s.is_finite() {
+            return Err(EngineError::invalid(
+                format!("{f}.time_s"),
+                "must be finite",
+            ));
+        }
+        if let Some(prev) = keys.last() {
+            if key.time_s <= prev.time_s {
+                return Err(EngineError::invalid(
+                    format!("{f}.time_s"),
+                    format!(
+                        "keys must be strictly increasing in time: {} s follows {} s",
+                        key.time_s, prev.time_s
+                    ),
+                ));
+            }
+        }
+        let c = key
+            .camera
+            .as_ref()
+            .ok_or_else(|| EngineError::invalid(format!("{f}.camera"), "is required"))?;
+        let camera = convert::camera(Some(c), &format!("{f}.camera"))?;
+        if let Some(first) = keys.first() {
+            if (camera.width, camera.height) != (first.camera.width, first.camera.height) {
+                return Err(EngineError::invalid(
+                    format!("{f}.camera.width_px"),
+                    format!(
+                        "all keys must share width_px × height_px: {}×{} here, {}×{} at key 0",
+                        camera.width, camera.height, first.camera.width, first.camera.height
+                    ),
+                ));
+            }
+        }
+        let position = c
+            .position
+            .as_ref()
+            .map_or(Vec3::ZERO, |v| Vec3::new(v.x, v.y, v.z));
+        let view = match &c.orientation {
+            Some(pb::camera::Orientation::LookAt(la)) => KeyView::LookAt {
+                target: la
+                    .target
+                    .as_ref()
+                    .map_or(Vec3::ZERO, |v| Vec3::new(v.x, v.y, v.z)),
+                up: la.up.as_ref().map_or(Vec3::Y, |v| Vec3::new(v.x, v.y, v.z)),
+            },
+            _ => KeyView::Rotation,
+        };
+        keys.push(CameraKey {
+            time_s: key.time_s,
+            position,
+            view,
+            fov_y_deg: c.fov_y_deg,
+            camera,
+        });
+    }
+    Ok(keys)
+}
+
+/// The track's camera at clip time `t`: the end keys hold outside the track; between
+/// keys position, fov and (both keys look_at) target and up are lerped, else the
+/// orientations (look_at converted to a rotation) are slerped.
+fn track_camera(keys: &[CameraKey], t: f32) -> Result<Camera> {
+    let last = keys.len() - 1;
+    if t <= keys[0].time_s {
+        return Ok(keys[0].camera);
+    }
+    if t >= keys[last].time_s {
+        return Ok(keys[last].camera);
+    }
+    let i1 = keys.partition_point(|k| k.time_s <= t);
+    let (k0, k1) = (&keys[i1 - 1], &keys[i1]);
+    let a = (t - k0.time_s) / (k1.time_s - k0.time_s);
+    let position = k0.position.lerp(k1.position, a);
+    let fov = k0.fov_y_deg + (k1.fov_y_deg - k0.fov_y_deg) * a;
+    let (w, h) = (k0.camera.width, k0.camera.height);
+    let r = match (k0.view, k1.view) {
+        (KeyView::LookAt { target: t0, up: u0 }, KeyView::LookAt { target: t1, up: u1 }) => {
+            Camera::try_look_at(position, t0.lerp(t1, a), u0.lerp(u1, a), fov, w, h)
+        }
+        _ => {
+            let q = camera_rotation(&k0.camera).slerp(camera_rotation(&k1.camera), a);
+            Camera::try_from_rotation(position, q, fov, w, h)
+        }
+    };
+    r.map_err(|e| {
+        EngineError::invalid(
+            "camera_track",
+            format!(
+                "the camera between keys {} and {i1} at {t} s is degenerate: {e}",
+                i1 - 1
+            ),
+        )
+    })
+}
+
+/// Validates a `WarpClip` request (cheap checks, before any evaluation).
+fn clip_plan(state: &State, req: &pb::WarpClipRequest) -> Result<ClipPlan> {
+    let c = req
+        .config
+        .as_ref()
+        .ok_or_else(|| EngineError::invalid("config", "is required"))?;
+    let mut prepared = prepare(state, c)?;
+    convert::name_field(&req.clip, "clip")?;
+    let scene = &prepared.scene;
+    let known = || {
+        scene
+            .clips
+            .iter()
+            .map(|c| c.name.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    if req.clip.is_empty() {
+        return Err(EngineError::invalid(
+            "clip",
+            format!("is required (clips of scene '{}': {})", scene.id, known()),
+        ));
+    }
+    let clip = scene.clip(&req.clip).ok_or_else(|| {
+        EngineError::invalid(
+            "clip",
+            format!(
+                "unknown clip '{}' in scene '{}' (known: {})",
+                req.clip,
+                scene.id,
+                known()
+            ),
+        )
+    })?;
+    let rate_hz = if req.frame_rate_hz == 0.0 {
+        native_rate_hz(clip)
+    } else if req.frame_rate_hz.is_finite()
+        && req.frame_rate_hz > 0.0
+        && req.frame_rate_hz as f64 <= MAX_CLIP_RATE_HZ
+    {
+        req.frame_rate_hz as f64
+    } else {
+        return Err(EngineError::invalid(
+            "frame_rate_hz",
+            format!(
+                "must be in (0, {MAX_CLIP_RATE_HZ}] Hz (0 = the clip's rate), got {}",
+                req.frame_rate_hz
+            ),
+        ));
+    };
+    for (v, f) in [(req.start_s, "start_s"), (req.end_s, "end_s")] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(EngineError::invalid(
+                f,
+                format!("must be finite and >= 0 seconds, got {v}"),
+            ));
+        }
+    }
+    if req.end_s != 0.0 && req.end_s <= req.start_s {
+        return Err(EngineError::invalid(
+            "end_s",
+            format!(
+                "must be > start_s ({} s), got {} s (0 = the clip's end)",
+                req.start_s, req.end_s
+            ),
+        ));
+    }
+    let duration = clip.duration.max(0.0) as f64;
+    let start_s = req.start_s as f64;
+    let end_s = if req.end_s == 0.0 {
+        duration
+    } else {
+        (req.end_s as f64).min(duration)
+    };
+    let span = end_s - start_s;
+    if span <= 0.0 && !(duration == 0.0 && start_s == 0.0) {
+        return Err(EngineError::invalid(
+            "start_s",
+            format!(
+                "must be before the end of clip '{}' ({duration} s), got {start_s} s",
+                req.clip
+            ),
+        ));
+    }
+    // A range within a thousandth of a frame of a whole number of frames counts as whole.
+    let frames = if span > 0.0 {
+        (span * rate_hz - 1e-3).ceil().max(0.0) + 1.0
+    } else {
+        1.0
+    };
+    if frames > MAX_CLIP_FRAMES as f64 {
+        return Err(EngineError::invalid(
+            "frame_rate_hz",
+            format!(
+                "{frames} output frames (ceil((end_s − start_s) · frame_rate_hz) + 1) exceed \
+                 the limit of {MAX_CLIP_FRAMES}: lower the rate or shorten [start_s, end_s]"
+            ),
+        ));
+    }
+    let times: Vec<f64> = (0..frames as usize)
+        .map(|i| (start_s + i as f64 / rate_hz).min(end_s))
+        .collect();
+    let camera = match &req.camera_source {
+        Some(pb::warp_clip_request::CameraSource::FixedCamera(c)) => {
+            Some(ClipCamera::Fixed(convert::camera(Some(c), "fixed_camera")?))
+        }
+        Some(pb::warp_clip_request::CameraSource::CameraTrack(t)) => {
+            Some(ClipCamera::Track(camera_track(t)?))
+        }
+        None => None,
+    };
+    if let Some(n) = req.iterations_per_frame {
+        if !(1..=16).contains(&n) {
+            return Err(EngineError::invalid(
+                "iterations_per_frame",
+                format!("must be in 1..=16, got {n}"),
+            ));
+        }
+        prepared.config.params.iterations_per_frame = n;
+        if let Some(c) = prepared.started.controller.as_mut() {
+            c.iterations_per_frame = Some(n);
+        }
+    }
+    // Every frame reports s(m(t)).
+    prepared.config.report_unwarped = true;
+    let changes = convert::scene_changes(req.scene_changes.as_ref(), "scene_changes")?;
+    Ok(ClipPlan {
+        prepared,
+        clip: req.clip.clone(),
+        changes,
+        camera,
+        rate_hz,
+        times,
+        start_s,
+    })
+}
+
+fn pb_diagnostics(d: &crate::control::Diagnostics, iterations: u32) -> pb::Diagnostics {
+    pb::Diagnostics {
+        sigma_min: d.sigma_min,
+        sigma_max: d.sigma_max,
+        rank: d.rank,
+        lambda: d.lambda,
+        error_capped: d.error_capped,
+        step_clamped: d.step_clamped,
+        limit_hit_units: d.limit_hit_units.clone(),
+        iterations,
+        error_norm: d.error_norm,
+    }
+}
+
+/// Warps every frame of the clip with a private session (blocking: CPU work) and
+/// exports the warped motion. `warped` features are measured on the exported pose θ
+/// (one extra evaluation per frame), `unwarped` on m(t).
+fn run_clip(plan: ClipPlan) -> Result<pb::WarpClipResponse> {
+    let ClipPlan {
+        prepared,
+        clip,
+        changes,
+        camera,
+        rate_hz,
+        times,
+        start_s,
+    } = plan;
+    let scene = with_changes(prepared.scene, &changes)?;
+    let anim = scene
+        .clip(&clip)
+        .ok_or_else(|| EngineError::invalid("clip", format!("unknown clip '{clip}'")))?;
+    let camera = match camera {
+        Some(c) => c,
+        None => ClipCamera::Fixed(camera_or_default(&scene, None)?),
+    };
+    let mut session = WarpSession::new(prepared.config)?;
+    let queries: Vec<crate::eval::FeatureQuery> =
+        session.config.targets.iter().map(|t| t.query).collect();
+    let motion = queries
+        .iter()
+        .any(|q| q.kind == crate::features::FeatureKind::MotionCoverage);
+    let features = &prepared.resolved;
+    let value = |k: usize, v: f64, px: u64, unoccluded: u64| {
+        let rf = &features[k];
+        pb::FeatureValue {
+            name: rf.name.clone(),
+            kind: rf.kind,
+            parts: rf.parts.clone(),
+            value: v,
+            perceived_pixels: px,
+            unoccluded_pixels: unoccluded,
+        }
+    };
+    let mut timings = pb::StageTimings::default();
+    let mut previous: Option<Vec<crate::trace::PartId>> = None;
+    let mut frames = Vec::with_capacity(times.len());
+    let mut warped_poses = Vec::with_capacity(times.len());
+    let mut key_times: Vec<f32> = Vec::with_capacity(times.len());
+    for (i, &t) in times.iter().enumerate() {
+        let t = t as f32;
+        let cam = match &camera {
+            ClipCamera::Fixed(c) => *c,
+            ClipCamera::Track(keys) => track_camera(keys, t)?,
+        };
+        let mut m = scene.rest_pose();
+        anim.sample(anim.clip_time(t, false), &mut m);
+        let r = session.frame(&scene, &m, &cam)?;
+        let e = evaluate(&scene, &r.warped, &cam, &queries, previous.as_deref());
+        if motion {
+            previous = Some(e.samples.perceived_parts());
+        }
+        let ft = &r.times;
+        timings.pose_ms += ft.pose_ms + e.times.pose_ms;
+        timings.skin_ms += ft.skin_ms + e.times.skin_ms;
+        timings.bvh_ms += ft.bvh_ms + e.times.bvh_ms;
+        timings.trace_ms += ft.trace_ms + e.times.trace_ms;
+        timings.features_ms += ft.features_ms + e.times.features_ms;
+        timings.solve_ms += ft.solve_ms;
+        timings.evaluations = timings.evaluations.saturating_add(ft.evaluations + 1);
+        frames.push(pb::ClipFrameFeatures {
+            frame: i as u32,
+            time_s: t,
+            unwarped: r.unwarped.as_ref().map_or_else(Vec::new, |u| {
+                u.iter()
+                    .enumerate()
+                    .map(|(k, &v)| value(k, v, 0, 0))
+                    .collect()
+            }),
+            warped: e
+                .values
+                .iter()
+                .enumerate()
+                .map(|(k, v)| value(k, v.value, v.perceived_pixels, v.unoccluded_pixels))
+                .collect(),
+            targets: r.s_star.clone(),
+            omega: r.omega.clone(),
+            diagnostics: Some(pb_diagnostics(&r.diagnostics, r.iterations)),
+        });
+        // Keys from 0, strictly increasing even when the clamped last frame lies
+        // closer to its predecessor than f32 resolves.
+        let mut key = (t as f64 - start_s) as f32;
+        if let Some(&prev) = key_times.last() {
+            if key <= prev {
+                key = f32::from_bits(prev.to_bits() + 1);
+            }
+        }
+        key_times.push(key.max(0.0));
+        warped_poses.push(r.warped);
+    }
+    let skeleton = &scene.character.skeleton;
+    let gltf = crate::export::clip_to_glb(
+        skeleton,
+        &format!("{clip}_warped"),
+        &key_times,
+        &warped_poses,
+    );
+    let bvh = crate::export::clip_to_bvh(skeleton, (1.0 / rate_hz) as f32, &warped_poses, 1.0);
+    Ok(pb::WarpClipResponse {
+        gltf,
+        bvh: bvh.into_bytes(),
+        frames,
+        units: prepared.started.units,
+        timings: Some(timings),
+        frame_rate_hz: rate_hz as f32,
+    })
 }

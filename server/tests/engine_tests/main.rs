@@ -3,6 +3,7 @@
 mod bvh;
 mod control;
 mod exact;
+mod export;
 mod features;
 mod import;
 mod malformed;
