@@ -1472,3 +1472,55 @@ fn warp_clip_exports_a_valid_gltf_and_bvh() {
         assert_eq!(err.code(), Some(Code::Unimplemented), "{err}");
     });
 }
+
+#[test]
+fn sf_adaptation_turns_the_character_toward_a_side_observer() {
+    let server = ServerProcess::start().unwrap();
+    rt().block_on(async {
+        let client = server.client().await.unwrap();
+        // Observer 60° to the character's left (+X side), looking at it.
+        let a = 60f32.to_radians();
+        let pos = [3.2 * a.sin(), 1.5, 3.2 * a.cos()];
+        let config = pb::WarpConfig {
+            scene_id: "open_room".into(),
+            targets: vec![pb::FeatureTarget {
+                feature: Some(feature(pb::FeatureKind::Coverage, &["head", "torso"])),
+                target: Some(pb::feature_target::Target::DeltaFromUnwarped(0.0)),
+                weight: 1.0,
+            }],
+            controller: Some(pb::ControllerParams {
+                mode: pb::ControllerMode::SfAdaptation as i32,
+                max_step_rad: Some(0.3),
+                ..Default::default()
+            }),
+            report_unwarped: true,
+            ..Default::default()
+        };
+        let mut s = client.warp_session(config).await.unwrap();
+        let mut last = None;
+        for k in 0..6 {
+            let r = s
+                .frame(pb::WarpFrame {
+                    frame_index: k,
+                    pose: Some(clip_pose("talk", 0.0, true)),
+                    camera: Some(camera_look_at(pos, [0.0, 1.2, 0.0], 50.0, 64, 64)),
+                    ..Default::default()
+                })
+                .await
+                .unwrap();
+            last = Some(r);
+        }
+        let r = last.unwrap();
+        println!(
+            "SF yaw after 6 frames: {:.3} rad; torso+head coverage {:.4} vs unwarped {:.4}",
+            r.omega[0], r.features[0].value, r.unwarped_features[0].value
+        );
+        assert!(
+            (r.omega[0] - a as f64).abs() < 0.05,
+            "the root turned toward the observer: {}",
+            r.omega[0]
+        );
+        assert_eq!(r.warped_rotations.len(), 1);
+        assert_eq!(r.warped_rotations[0].joint, "hips");
+    });
+}

@@ -23,6 +23,10 @@ pub enum Mode {
     Viswarp,
     /// Measure only: ω stays 0.
     None,
+    /// The paper's §5 baseline: turn the character's root about the vertical toward the
+    /// observer (at most `max_step_rad` per frame); units and targets steer nothing, the
+    /// targets' features are only measured. ω holds one value, the yaw.
+    SfAdaptation,
 }
 
 /// A feature with its target.
@@ -111,8 +115,13 @@ impl WarpSession {
                 stiffness: u.stiffness as f64,
             })
             .collect();
+        let w = if config.mode == Mode::SfAdaptation {
+            1
+        } else {
+            config.units.len()
+        };
         Ok(WarpSession {
-            omega: vec![0.0; config.units.len()],
+            omega: vec![0.0; w],
             limits,
             previous: None,
             config,
@@ -139,6 +148,9 @@ impl WarpSession {
         m: &[Transform],
         camera: &Camera,
     ) -> Result<FrameResult> {
+        if self.config.mode == Mode::SfAdaptation {
+            return self.sf_frame(scene, m, camera);
+        }
         let t0 = Instant::now();
         let queries: Vec<FeatureQuery> = self.config.targets.iter().map(|t| t.query).collect();
         let targets: Vec<Target> = self.config.targets.iter().map(|t| t.target).collect();
@@ -263,6 +275,99 @@ impl WarpSession {
             times,
             primary_rays: primary,
             shadow_rays: shadow,
+        })
+    }
+}
+
+impl WarpSession {
+    /// SF_adaptation: yaw the root joint toward the camera, rate-limited by `max_step_rad`.
+    fn sf_frame(&mut self, scene: &Scene, m: &[Transform], camera: &Camera) -> Result<FrameResult> {
+        let t0 = Instant::now();
+        let skel = &scene.character.skeleton;
+        let roles = scene.roles.as_ref().ok_or_else(|| {
+            EngineError::invalid("controller.mode", "SF_ADAPTATION needs a humanoid role map")
+        })?;
+        let hips = roles.hips;
+        let mut model = vec![glam::Mat4::IDENTITY; skel.len()];
+        crate::rig::local_to_model(skel, scene.character_root, m, 0, &mut model);
+        let mut rest = vec![glam::Mat4::IDENTITY; skel.len()];
+        crate::rig::local_to_model(skel, scene.character_root, &skel.rest, 0, &mut rest);
+        let rot = |mm: &glam::Mat4| glam::Quat::from_mat4(mm).normalize();
+        // The body's forward now: its rest forward carried by the hips' rotation since rest.
+        let forward_rest = rot(&scene.character_root) * roles.body_frame(skel).forward;
+        let forward = rot(&model[hips]) * rot(&rest[hips]).conjugate() * forward_rest;
+        let to_camera = camera.position - model[hips].w_axis.truncate();
+        let flat = |v: glam::Vec3| glam::Vec3::new(v.x, 0.0, v.z);
+        let (f, c) = (flat(forward), flat(to_camera));
+        let wanted = if f.length_squared() < 1e-12 || c.length_squared() < 1e-12 {
+            0.0
+        } else {
+            let (f, c) = (f.normalize(), c.normalize());
+            (f.cross(c).y as f64).atan2(f.dot(c) as f64)
+        };
+        let before = self.omega.first().copied().unwrap_or(0.0);
+        let step = (wanted - before).clamp(
+            -self.config.params.max_step_rad,
+            self.config.params.max_step_rad,
+        );
+        let yaw = before + step;
+        self.omega = vec![yaw];
+        // Rotate the root about the world vertical: l' = P⁻¹ · R_y(yaw) · P · l.
+        let parent = skel.parents[hips].map_or(rot(&scene.character_root), |p| rot(&model[p]));
+        let mut warped = m.to_vec();
+        warped[hips].rotation = (parent.conjugate()
+            * glam::Quat::from_rotation_y(yaw as f32)
+            * parent
+            * m[hips].rotation)
+            .normalize();
+        let queries: Vec<FeatureQuery> = self.config.targets.iter().map(|t| t.query).collect();
+        let e = evaluate(scene, &warped, camera, &queries, self.previous.as_deref());
+        let unwarped = self.config.report_unwarped.then(|| {
+            evaluate(scene, m, camera, &queries, None)
+                .values
+                .iter()
+                .map(|v| v.value)
+                .collect::<Vec<f64>>()
+        });
+        if self.needs_motion_mask() {
+            self.previous = Some(e.samples.perceived_parts());
+        }
+        let s: Vec<f64> = e.values.iter().map(|v| v.value).collect();
+        let ds_max = self.config.params.ds_max;
+        let s_star = self
+            .config
+            .targets
+            .iter()
+            .enumerate()
+            .map(|(j, t)| {
+                t.target
+                    .resolve(unwarped.as_ref().map(|u| u[j]), s[j], ds_max)
+            })
+            .collect();
+        let times = FrameTimes {
+            total_ms: t0.elapsed().as_secs_f64() * 1e3,
+            pose_ms: e.times.pose_ms,
+            skin_ms: e.times.skin_ms,
+            bvh_ms: e.times.bvh_ms,
+            trace_ms: e.times.trace_ms,
+            features_ms: e.times.features_ms,
+            evaluations_ms: e.times.total_ms,
+            solve_ms: 0.0,
+            evaluations: 1 + unwarped.is_some() as u32,
+        };
+        Ok(FrameResult {
+            omega: vec![yaw],
+            delta_omega: vec![step],
+            warped,
+            perceived_pixels: e.values.iter().map(|v| v.perceived_pixels).collect(),
+            s,
+            s_star,
+            unwarped,
+            diagnostics: Diagnostics::default(),
+            iterations: 1,
+            times,
+            primary_rays: e.stats.primary_rays,
+            shadow_rays: e.stats.shadow_rays,
         })
     }
 }

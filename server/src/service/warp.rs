@@ -191,11 +191,7 @@ fn params(p: Option<&pb::ControllerParams>) -> Result<(ControllerParams, Mode)> 
     let mode = match pb::ControllerMode::try_from(p.mode) {
         Ok(pb::ControllerMode::Unspecified | pb::ControllerMode::Viswarp) => Mode::Viswarp,
         Ok(pb::ControllerMode::None) => Mode::None,
-        Ok(pb::ControllerMode::SfAdaptation) => {
-            return Err(EngineError::Unimplemented(
-                "controller.mode: SF_ADAPTATION is not implemented yet (controller issue)".into(),
-            ))
-        }
+        Ok(pb::ControllerMode::SfAdaptation) => Mode::SfAdaptation,
         Err(_) => {
             return Err(EngineError::invalid(
                 "controller.mode",
@@ -267,6 +263,13 @@ fn frame(slot: &SessionSlot, f: &pb::WarpFrame) -> Result<pb::WarpFrameResult> {
         .iter()
         .flat_map(|u| u.dofs.iter().map(|d| d.joint))
         .collect();
+    if st.session.config.mode == Mode::SfAdaptation {
+        joints = scene
+            .roles
+            .as_ref()
+            .map(|r| vec![r.hips])
+            .unwrap_or_default();
+    }
     joints.sort_unstable();
     joints.dedup();
     let value = |k: usize, v: f64, px: u64| {
@@ -530,10 +533,10 @@ fn prepare(state: &State, c: &pb::WarpConfig) -> Result<Prepared> {
             sigma_threshold: Some(params.sigma_threshold),
             null_space_gain: Some(params.null_space_gain),
             iterations_per_frame: Some(params.iterations_per_frame),
-            mode: if mode == Mode::None {
-                pb::ControllerMode::None
-            } else {
-                pb::ControllerMode::Viswarp
+            mode: match mode {
+                Mode::None => pb::ControllerMode::None,
+                Mode::SfAdaptation => pb::ControllerMode::SfAdaptation,
+                Mode::Viswarp => pb::ControllerMode::Viswarp,
             } as i32,
         }),
         idle_timeout_s: idle.as_secs_f32(),
