@@ -12,7 +12,7 @@ fn centroid(input: &FeatureInput, coord: impl Fn((u32, u32)) -> u32, side: u32) 
         n += 1;
     }
     let value = if n == 0 {
-        0.5
+        0.0
     } else {
         sum / n as f64 / side as f64
     };

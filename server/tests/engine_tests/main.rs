@@ -9,5 +9,6 @@ mod import;
 mod malformed;
 mod retarget;
 mod roles;
+mod scenarios;
 mod serve;
 mod units;
