@@ -148,3 +148,16 @@ impl Drop for ServerProcess {
         let _ = self.child.wait();
     }
 }
+
+/// A third-party test asset from `../shared/data/<rel>`, or `None` (with the reason
+/// printed) where `../shared` is absent.
+pub fn shared_data(rel: &str) -> Option<Vec<u8>> {
+    let path = format!("{}/../../shared/data/{rel}", env!("CARGO_MANIFEST_DIR"));
+    match std::fs::read(&path) {
+        Ok(b) => Some(b),
+        Err(e) => {
+            println!("skipping: {path}: {e}");
+            None
+        }
+    }
+}

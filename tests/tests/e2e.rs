@@ -3,7 +3,7 @@
 use glam::{DVec3, Vec3};
 use tonic::Code;
 use viswarp_client::{camera_look_at, clip_pose, feature, pb, Client, ServingStatus};
-use viswarp_e2e::ServerProcess;
+use viswarp_e2e::{shared_data, ServerProcess};
 
 const CAM_POS: [f32; 3] = [0.0, 1.5, 3.2];
 const CAM_TARGET: [f32; 3] = [0.0, 1.25, 0.0];
@@ -554,11 +554,18 @@ fn bad_input_gets_a_clear_status_and_never_kills_the_server() {
 
         // RPCs of later issues say so.
         let err = client
+            .warp_clip(pb::WarpClipRequest {
+                clip_asset_id: "sha256:00".into(),
+                ..Default::default()
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(err.code(), Some(Code::Unimplemented), "{err}");
+        let err = client
             .warp_clip(pb::WarpClipRequest::default())
             .await
             .unwrap_err();
-        assert_eq!(err.code(), Some(Code::Unimplemented));
-        assert!(err.to_string().contains("not implemented yet"), "{err}");
+        assert_eq!(err.code(), Some(Code::InvalidArgument), "{err}");
         let err = client
             .warp_step(pb::WarpStepRequest::default())
             .await
@@ -885,12 +892,7 @@ fn uploads_are_checked_and_bvh_clips_import() {
             assert_eq!(err.code(), code, "{what}: {}", err.message());
         }
 
-        let path = concat!(
-            env!("CARGO_MANIFEST_DIR"),
-            "/../../shared/data/cmu-mocap-13_26-via-gz-common/13_26.bvh"
-        );
-        let Ok(bvh) = std::fs::read(path) else {
-            println!("skipping the BVH upload: {path} not found");
+        let Some(bvh) = shared_data("cmu-mocap-13_26-via-gz-common/13_26.bvh") else {
             return;
         };
         let up = client
@@ -915,12 +917,7 @@ fn uploads_are_checked_and_bvh_clips_import() {
 
 #[test]
 fn a_third_party_character_gets_parts_and_a_default_camera() {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/cesiumman-khronos-ccby/CesiumMan.glb"
-    );
-    let Ok(bytes) = std::fs::read(path) else {
-        println!("skipping: {path} not found");
+    let Some(bytes) = shared_data("cesiumman-khronos-ccby/CesiumMan.glb") else {
         return;
     };
     let server = ServerProcess::start().unwrap();
@@ -981,12 +978,7 @@ fn a_third_party_character_gets_parts_and_a_default_camera() {
 
 #[test]
 fn an_uploaded_bvh_clip_drives_the_builtin_character() {
-    let path = concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/../../shared/data/cmu-mocap-13_26-via-gz-common/13_26.bvh"
-    );
-    let Ok(bvh) = std::fs::read(path) else {
-        println!("skipping: {path} not found");
+    let Some(bvh) = shared_data("cmu-mocap-13_26-via-gz-common/13_26.bvh") else {
         return;
     };
     let server = ServerProcess::start().unwrap();
