@@ -8,8 +8,10 @@ use crate::features::{feature_for, FeatureInput, FeatureKind, FeatureOutput};
 use crate::rig::Transform;
 use crate::scene::{BvhUpdate, Scene};
 use crate::trace::{
-    trace_isolated, trace_samples, Camera, PartId, PartMask, SampleBuffer, TraceStats,
+    trace_isolated_in, trace_samples_in, Camera, PartId, PartMask, PixelWindow, SampleBuffer,
+    TraceStats,
 };
+
 use std::time::Instant;
 
 /// A feature to compute over a part set.
@@ -81,13 +83,16 @@ pub fn evaluate_with(
 
     let t1 = Instant::now();
     let mut samples = SampleBuffer::default();
-    let mut stats = trace_samples(
+    // Only pixels that can see the character can be perceived: trace just those.
+    let window = PixelWindow::of(&character, camera);
+    let mut stats = trace_samples_in(
         &scene.environment,
         &character,
         &scene.lights,
         &scene.perception,
         camera,
         false,
+        window,
         &mut samples,
     );
     // One unoccluded trace per distinct part set that needs it.
@@ -96,7 +101,7 @@ pub fn evaluate_with(
         let f = feature_for(q.kind).expect("feature kind validated by the caller");
         if f.needs_unoccluded() && !unoccluded.iter().any(|(m, _)| *m == q.mask) {
             let mut buf = Vec::new();
-            stats.primary_rays += trace_isolated(&character, &q.mask, camera, &mut buf);
+            stats.primary_rays += trace_isolated_in(&character, &q.mask, camera, window, &mut buf);
             unoccluded.push((q.mask, buf));
         }
     }

@@ -12,7 +12,8 @@ mod triangles;
 
 pub use camera::{Camera, CameraError, MAX_RASTER_SIDE};
 pub use raster::{
-    trace_isolated, trace_samples, Light, LightKind, Perception, SampleBuffer, TraceStats,
+    trace_isolated, trace_isolated_in, trace_samples, trace_samples_in, Light, LightKind,
+    Perception, PixelWindow, SampleBuffer, TraceStats,
 };
 pub use texture::AlbedoTexture;
 pub use triangles::{

@@ -118,6 +118,102 @@ pub fn trace_samples(
     shade_environment: bool,
     out: &mut SampleBuffer,
 ) -> TraceStats {
+    let window = PixelWindow::full(camera);
+    trace_samples_in(
+        environment,
+        character,
+        lights,
+        perception,
+        camera,
+        shade_environment,
+        window,
+        out,
+    )
+}
+
+/// The pixels a trace visits: columns `x0..x1` of rows `y0..y1`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PixelWindow {
+    pub x0: u32,
+    pub x1: u32,
+    pub y0: u32,
+    pub y1: u32,
+}
+
+impl PixelWindow {
+    pub fn full(camera: &Camera) -> PixelWindow {
+        PixelWindow {
+            x0: 0,
+            x1: camera.width,
+            y0: 0,
+            y1: camera.height,
+        }
+    }
+
+    /// The pixels whose primary ray can meet `set`: the bounding rectangle of its
+    /// bounding box's projected corners plus a pixel of margin (exact: a ray through a
+    /// pixel centre outside it misses the box). The full raster when the box reaches
+    /// behind the camera; empty when the set is.
+    pub fn of(set: &TriangleSet, camera: &Camera) -> PixelWindow {
+        let Some(bvh) = set.bvh.as_ref().filter(|b| !b.nodes.is_empty()) else {
+            return PixelWindow {
+                x0: 0,
+                x1: 0,
+                y0: 0,
+                y1: 0,
+            };
+        };
+        let b = bvh.nodes[0].aabb();
+        let (lo, hi) = (Vec3::from(b.min), Vec3::from(b.max));
+        let (mut x0, mut x1, mut y0, mut y1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
+        for k in 0..8 {
+            let c = Vec3::new(
+                if k & 1 == 0 { lo.x } else { hi.x },
+                if k & 2 == 0 { lo.y } else { hi.y },
+                if k & 4 == 0 { lo.z } else { hi.z },
+            );
+            // A corner at or behind the camera plane: the projection is unbounded.
+            if (c - camera.position).dot(camera.forward) <= 1e-4 {
+                return PixelWindow::full(camera);
+            }
+            let Some((x, y)) = camera.project(c) else {
+                return PixelWindow::full(camera);
+            };
+            x0 = x0.min(x);
+            x1 = x1.max(x);
+            y0 = y0.min(y);
+            y1 = y1.max(y);
+        }
+        let clamp = |v: f32, n: u32| v.clamp(0.0, n as f32) as u32;
+        // Pixel i's centre is at i + 0.5: include every centre within the rectangle, and
+        // one pixel more on each side against rounding.
+        PixelWindow {
+            x0: clamp((x0 - 1.5).floor(), camera.width),
+            x1: clamp((x1 + 1.5).ceil(), camera.width),
+            y0: clamp((y0 - 1.5).floor(), camera.height),
+            y1: clamp((y1 + 1.5).ceil(), camera.height),
+        }
+    }
+
+    pub fn pixel_count(&self) -> u64 {
+        (self.x1.saturating_sub(self.x0) as u64) * (self.y1.saturating_sub(self.y0) as u64)
+    }
+}
+
+/// [`trace_samples`] restricted to `window`; pixels outside it are left as background
+/// (not perceived), which is exact for features when the window is
+/// [`PixelWindow::of`] the character.
+#[allow(clippy::too_many_arguments)]
+pub fn trace_samples_in(
+    environment: &TriangleSet,
+    character: &TriangleSet,
+    lights: &[Light],
+    perception: &Perception,
+    camera: &Camera,
+    shade_environment: bool,
+    window: PixelWindow,
+    out: &mut SampleBuffer,
+) -> TraceStats {
     out.resize(camera.width, camera.height);
     let w = camera.width as usize;
     let origin = Vec3A::from(camera.position);
@@ -129,7 +225,10 @@ pub fn trace_samples(
         .enumerate()
         .map(|(j, ((part_row, lum_row), lit_row))| {
             let mut shadow = 0u64;
-            for i in 0..w {
+            if (j as u32) < window.y0 || (j as u32) >= window.y1 {
+                return (0, 0);
+            }
+            for i in window.x0 as usize..window.x1 as usize {
                 let dir = camera.ray_direction(i as u32, j as u32);
                 let env = environment.closest_hit(origin, dir, f32::INFINITY);
                 let tmax = env.map_or(f32::INFINITY, |h| h.0);
@@ -160,7 +259,7 @@ pub fn trace_samples(
                 lum_row[i] = lum;
                 lit_row[i] = lum > perception.tau;
             }
-            (w as u64, shadow)
+            ((window.x1 - window.x0) as u64, shadow)
         })
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
     TraceStats {
@@ -240,15 +339,29 @@ pub fn trace_isolated(
     camera: &Camera,
     out: &mut Vec<bool>,
 ) -> u64 {
+    trace_isolated_in(character, mask, camera, PixelWindow::full(camera), out)
+}
+
+/// [`trace_isolated`] restricted to `window` (pixels outside it are `false`).
+pub fn trace_isolated_in(
+    character: &TriangleSet,
+    mask: &PartMask,
+    camera: &Camera,
+    window: PixelWindow,
+    out: &mut Vec<bool>,
+) -> u64 {
     let w = camera.width as usize;
     out.clear();
     out.resize(camera.pixel_count(), false);
     let origin = Vec3A::from(camera.position);
     out.par_chunks_mut(w).enumerate().for_each(|(j, row)| {
-        for (i, px) in row.iter_mut().enumerate() {
-            let dir = camera.ray_direction(i as u32, j as u32);
-            *px = character.closest_hit_in(origin, dir, mask).is_some();
+        if (j as u32) < window.y0 || (j as u32) >= window.y1 {
+            return;
+        }
+        for i in window.x0..window.x1 {
+            let dir = camera.ray_direction(i, j as u32);
+            row[i as usize] = character.closest_hit_in(origin, dir, mask).is_some();
         }
     });
-    (w * camera.height as usize) as u64
+    window.pixel_count()
 }

@@ -555,3 +555,117 @@ fn refit_and_rebuild_give_identical_samples() {
         assert!(out[0].part.iter().filter(|&&p| p >= PART_FIRST).count() > 200);
     }
 }
+
+#[test]
+fn tracing_only_the_character_window_gives_the_full_raster_features() {
+    use viswarp_server::eval::{evaluate, FeatureQuery};
+    use viswarp_server::features::{feature_for, FeatureInput, FeatureKind};
+    use viswarp_server::scene::library::AssetLibrary;
+    use viswarp_server::trace::PixelWindow;
+    let (_lib, scenes) = AssetLibrary::with_builtins().unwrap();
+    let kinds = [
+        FeatureKind::Coverage,
+        FeatureKind::HExtension,
+        FeatureKind::VExtension,
+        FeatureKind::CentroidX,
+        FeatureKind::CentroidY,
+    ];
+    for (scene_id, clip, t, cam) in [
+        (
+            "pillar",
+            "wave_right",
+            0.5,
+            Camera::look_at(
+                Vec3::new(0.0, 1.5, 3.2),
+                Vec3::new(0.0, 1.25, 0.0),
+                Vec3::Y,
+                50.0,
+                96,
+                80,
+            ),
+        ),
+        (
+            "dim_room",
+            "talk",
+            1.3,
+            Camera::look_at(
+                Vec3::new(1.0, 1.4, 2.8),
+                Vec3::new(0.0, 1.1, 0.0),
+                Vec3::Y,
+                45.0,
+                96,
+                96,
+            ),
+        ),
+        (
+            "office",
+            "crouch",
+            1.5,
+            Camera::look_at(
+                Vec3::new(0.0, 1.6, 4.0),
+                Vec3::new(0.0, 1.25, 0.0),
+                Vec3::Y,
+                50.0,
+                96,
+                96,
+            ),
+        ),
+        // Camera inside the character's bounds: the window falls back to the full raster.
+        (
+            "open_room",
+            "wave_both",
+            0.7,
+            Camera::look_at(
+                Vec3::new(0.0, 1.2, 0.05),
+                Vec3::new(0.0, 1.2, 2.0),
+                Vec3::Y,
+                80.0,
+                64,
+                64,
+            ),
+        ),
+    ] {
+        let scene = scenes.iter().find(|s| s.id == scene_id).unwrap();
+        let mut locals = scene.rest_pose();
+        scene.clip(clip).unwrap().sample(t, &mut locals);
+        let chr = scene.pose_character(&locals);
+        let mut full = SampleBuffer::default();
+        trace_samples(
+            &scene.environment,
+            &chr,
+            &scene.lights,
+            &scene.perception,
+            &cam,
+            false,
+            &mut full,
+        );
+        let window = PixelWindow::of(&chr, &cam);
+        for part_set in [
+            vec!["hand_r"],
+            vec!["head", "torso"],
+            vec!["leg_l", "forearm_l", "hand_l"],
+        ] {
+            let mask: PartMask = part_set.iter().map(|p| scene.part_id(p).unwrap()).collect();
+            let queries: Vec<FeatureQuery> = kinds
+                .iter()
+                .map(|&kind| FeatureQuery { kind, mask })
+                .collect();
+            let fast = evaluate(scene, &locals, &cam, &queries, None);
+            for (q, v) in queries.iter().zip(&fast.values) {
+                let want = feature_for(q.kind).unwrap().evaluate(&FeatureInput {
+                    samples: &full,
+                    mask: &mask,
+                    unoccluded: None,
+                    previous: None,
+                });
+                assert_eq!(v.value, want.value, "{scene_id} {part_set:?} {:?}", q.kind);
+                assert_eq!(v.perceived_pixels, want.perceived_pixels);
+            }
+        }
+        println!(
+            "{scene_id}: window {window:?} = {} of {} pixels",
+            window.pixel_count(),
+            cam.pixel_count()
+        );
+    }
+}
