@@ -318,6 +318,27 @@ pub struct StaticModel {
 /// A triangle's base colour texture and the UVs of its three vertices.
 pub type TriangleTexture = (Arc<AlbedoTexture>, [Vec2; 3]);
 
+/// Adds a mesh's triangles over vertex positions `world`; `part(t)` is triangle t's part.
+fn push_triangles(
+    out: &mut TriangleSetBuilder,
+    world: &[Vec3],
+    triangles: &[[u32; 3]],
+    texture: Option<&MeshTexture>,
+    albedo: f32,
+    part: impl Fn(usize) -> PartId,
+) {
+    for (k, t) in triangles.iter().enumerate() {
+        let v = |i: u32| Vec3A::from(world[i as usize]);
+        let tex = triangle_texture(texture, t);
+        let tri = Triangle {
+            v0: v(t[0]),
+            v1: v(t[1]),
+            v2: v(t[2]),
+        };
+        out.push(tri, part(k), albedo, tex.as_ref().map(|(a, uv)| (a, *uv)));
+    }
+}
+
 /// The texture and UVs of triangle `t` of a mesh, if it is textured.
 fn triangle_texture(tex: Option<&MeshTexture>, t: &[u32; 3]) -> Option<TriangleTexture> {
     tex.map(|m| (m.albedo.clone(), t.map(|i| Vec2::from(m.uvs[i as usize]))))
@@ -531,21 +552,14 @@ fn bake_environment(envs: &[Arc<AssetRecord>], overrides: &[NodeOverride]) -> Re
                 continue;
             }
             let world = world_positions(asset, &model, m);
-            for t in &m.triangles {
-                let v = |i: u32| Vec3A::from(world[i as usize]);
-                let tex = triangle_texture(m.texture.as_ref(), t);
-                let tri = Triangle {
-                    v0: v(t[0]),
-                    v1: v(t[1]),
-                    v2: v(t[2]),
-                };
-                out.push(
-                    tri,
-                    PART_ENVIRONMENT,
-                    m.albedo,
-                    tex.as_ref().map(|(a, uv)| (a, *uv)),
-                );
-            }
+            push_triangles(
+                &mut out,
+                &world,
+                &m.triangles,
+                m.texture.as_ref(),
+                m.albedo,
+                |_| PART_ENVIRONMENT,
+            );
         }
     }
     Ok(out.build())
@@ -805,22 +819,16 @@ impl Scene {
                     }
                 }
             }
-            for t in &mesh.triangles {
-                let v = |i: u32| Vec3A::from(scratch[i as usize]);
-                let tex = triangle_texture(mesh.texture.as_ref(), t);
-                let tri = Triangle {
-                    v0: v(t[0]),
-                    v1: v(t[1]),
-                    v2: v(t[2]),
-                };
-                out.push(
-                    tri,
-                    self.triangle_part[k],
-                    mesh.albedo,
-                    tex.as_ref().map(|(a, uv)| (a, *uv)),
-                );
-                k += 1;
-            }
+            let first = k;
+            push_triangles(
+                &mut out,
+                &scratch,
+                &mesh.triangles,
+                mesh.texture.as_ref(),
+                mesh.albedo,
+                |t| self.triangle_part[first + t],
+            );
+            k += mesh.triangles.len();
         }
         for (prop, &pid) in self.props.iter().zip(&self.prop_part) {
             prop.model

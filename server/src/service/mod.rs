@@ -54,6 +54,16 @@ pub const SERVICE_NAMES: [&str; 4] = [
     "viswarp.v1.WarpService",
 ];
 
+/// Sets the whole server's and every `viswarp.v1` service's health status.
+async fn set_health(
+    reporter: &tonic_health::server::HealthReporter,
+    status: tonic_health::ServingStatus,
+) {
+    for name in SERVICE_NAMES.into_iter().chain([""]) {
+        reporter.set_service_status(name, status).await;
+    }
+}
+
 /// Serves every service on `listener` until `shutdown` resolves, then lets open
 /// requests drain for at most [`SHUTDOWN_GRACE`]. `ready` runs once the built-in
 /// scenes are loaded and the server accepts connections.
@@ -77,14 +87,7 @@ pub async fn serve(
     );
 
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
-    for name in SERVICE_NAMES {
-        health_reporter
-            .set_service_status(name, tonic_health::ServingStatus::Serving)
-            .await;
-    }
-    health_reporter
-        .set_service_status("", tonic_health::ServingStatus::Serving)
-        .await;
+    set_health(&health_reporter, tonic_health::ServingStatus::Serving).await;
 
     let reflection_v1 = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(viswarp_proto::FILE_DESCRIPTOR_SET)
@@ -141,14 +144,7 @@ pub async fn serve(
         "shutdown: health NOT_SERVING, draining for at most {:?}",
         SHUTDOWN_GRACE
     );
-    for name in SERVICE_NAMES {
-        health_reporter
-            .set_service_status(name, tonic_health::ServingStatus::NotServing)
-            .await;
-    }
-    health_reporter
-        .set_service_status("", tonic_health::ServingStatus::NotServing)
-        .await;
+    set_health(&health_reporter, tonic_health::ServingStatus::NotServing).await;
     let _ = stop_tx.send(());
     reaper.abort();
     match tokio::time::timeout(SHUTDOWN_GRACE, server).await {

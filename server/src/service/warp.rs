@@ -310,17 +310,7 @@ fn frame(slot: &SessionSlot, f: &pb::WarpFrame) -> Result<pb::WarpFrameResult> {
             .map(|(k, (&v, &px))| value(k, v, px))
             .collect(),
         targets: r.s_star.clone(),
-        diagnostics: Some(pb::Diagnostics {
-            sigma_min: d.sigma_min,
-            sigma_max: d.sigma_max,
-            rank: d.rank,
-            lambda: d.lambda,
-            error_capped: d.error_capped,
-            step_clamped: d.step_clamped,
-            limit_hit_units: d.limit_hit_units.clone(),
-            iterations: r.iterations,
-            error_norm: d.error_norm,
-        }),
+        diagnostics: Some(pb_diagnostics(d, r.iterations)),
         timings: Some(pb::StageTimings {
             total_ms: r.times.total_ms,
             pose_ms: r.times.pose_ms,
