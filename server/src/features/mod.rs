@@ -11,7 +11,7 @@ mod extension;
 mod motion_coverage;
 mod visibility;
 
-use crate::trace::{PartId, PartMask, SampleBuffer};
+use crate::trace::{PartId, PartMask, PixelWindow, SampleBuffer};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum FeatureKind {
@@ -34,15 +34,24 @@ pub struct FeatureInput<'a> {
     /// ([`PART_BACKGROUND`](crate::trace::PART_BACKGROUND) where nothing was
     /// perceived); `None` means `M_{t−1} = ∅`.
     pub previous: Option<&'a [PartId]>,
+    /// The pixels to read: outside it nothing is perceived, in this frame or in
+    /// `previous` ([`PixelWindow::full`] when unsure).
+    pub window: PixelWindow,
 }
 
 impl FeatureInput<'_> {
     /// Iterates `(x, y)` of the perceived pixels `M(P)`.
     pub fn perceived(&self) -> impl Iterator<Item = (u32, u32)> + '_ {
-        let w = self.samples.width;
-        (0..self.samples.part.len())
-            .filter(|&k| self.samples.perceived(k, self.mask))
-            .map(move |k| (k as u32 % w, k as u32 / w))
+        self.pixels()
+            .filter(|&(_, _, k)| self.samples.perceived(k, self.mask))
+            .map(|(x, y, _)| (x, y))
+    }
+
+    /// `(x, y, index)` of every pixel of the window.
+    pub fn pixels(&self) -> impl Iterator<Item = (u32, u32, usize)> + '_ {
+        let (w, win) = (self.samples.width, self.window);
+        (win.y0..win.y1)
+            .flat_map(move |y| (win.x0..win.x1).map(move |x| (x, y, (y * w + x) as usize)))
     }
 
     pub fn pixel_count(&self) -> u64 {

@@ -12,7 +12,7 @@ impl Feature for MotionCoverage {
     fn evaluate(&self, input: &FeatureInput) -> FeatureOutput {
         let s = input.samples;
         let (mut changed, mut now) = (0u64, 0u64);
-        for k in 0..s.part.len() {
+        for (_, _, k) in input.pixels() {
             let cur = s.perceived(k, input.mask);
             let prev = input.previous.is_some_and(|p| input.mask.contains(p[k]));
             now += cur as u64;

@@ -18,7 +18,7 @@ impl Feature for Visibility {
             .unoccluded
             .expect("visibility needs the unoccluded pixels");
         let n = input.perceived().count() as u64;
-        let d = unoccluded.iter().filter(|&&b| b).count() as u64;
+        let d = input.pixels().filter(|&(_, _, k)| unoccluded[k]).count() as u64;
         // With triangles shared by both traces a perceived pixel is always unoccluded;
         // the min guards the ratio against ties on silhouette pixels.
         let value = if d == 0 {

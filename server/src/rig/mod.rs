@@ -16,7 +16,7 @@ pub use retarget::{
     REST_FADE_AWAY_DEG,
 };
 pub use skeleton::{local_to_model, Skeleton, Transform};
-pub use skin::{skin_positions, SkinnedMesh};
+pub use skin::{skin_positions, skin_vertex, SkinnedMesh};
 pub use units::{
     affected_from, apply_units, custom_unit, standard_unit, standard_units, try_apply_units,
     AxisFrame, DofFrame, StandardUnit, UnitDof, WarpUnit, CUSTOM_MAX_RAD, CUSTOM_MIN_RAD,

@@ -19,15 +19,22 @@ pub struct SkinnedMesh {
 pub fn skin_positions(mesh: &SkinnedMesh, skin: &[Mat4], out: &mut [Vec3]) {
     assert!(out.len() >= mesh.positions.len());
     for (v, o) in out.iter_mut().enumerate().take(mesh.positions.len()) {
-        let p = mesh.positions[v];
-        let js = mesh.joints[v];
-        let ws = mesh.weights[v];
-        let mut acc = Vec3::ZERO;
-        for k in 0..4 {
-            if ws[k] != 0.0 {
-                acc += ws[k] * skin[js[k] as usize].transform_point3(p);
-            }
-        }
-        *o = acc;
+        *o = skin_vertex(mesh, skin, v);
     }
+}
+
+/// Vertex `v` of [`skin_positions`] alone (partial re-skinning uses the same arithmetic,
+/// so its vertices are bit-identical).
+#[inline]
+pub fn skin_vertex(mesh: &SkinnedMesh, skin: &[Mat4], v: usize) -> Vec3 {
+    let p = mesh.positions[v];
+    let js = mesh.joints[v];
+    let ws = mesh.weights[v];
+    let mut acc = Vec3::ZERO;
+    for k in 0..4 {
+        if ws[k] != 0.0 {
+            acc += ws[k] * skin[js[k] as usize].transform_point3(p);
+        }
+    }
+    acc
 }

@@ -328,14 +328,13 @@ fn push_triangles(
     part: impl Fn(usize) -> PartId,
 ) {
     for (k, t) in triangles.iter().enumerate() {
-        let v = |i: u32| Vec3A::from(world[i as usize]);
         let tex = triangle_texture(texture, t);
-        let tri = Triangle {
-            v0: v(t[0]),
-            v1: v(t[1]),
-            v2: v(t[2]),
-        };
-        out.push(tri, part(k), albedo, tex.as_ref().map(|(a, uv)| (a, *uv)));
+        out.push(
+            triangle_over(world, t),
+            part(k),
+            albedo,
+            tex.as_ref().map(|(a, uv)| (a, *uv)),
+        );
     }
 }
 
@@ -425,21 +424,23 @@ impl StaticModel {
         out
     }
 
+    /// Triangle `k` transformed by `xf`.
+    #[inline]
+    pub fn triangle(&self, xf: Mat4, k: usize) -> Triangle {
+        let t = self.triangles[k];
+        let v = |i: u32| Vec3A::from(xf.transform_point3(self.positions[i as usize]));
+        Triangle {
+            v0: v(t[0]),
+            v1: v(t[1]),
+            v2: v(t[2]),
+        }
+    }
+
     /// Adds the model's triangles, transformed by `xf`, as part `part`.
     fn push_into(&self, xf: Mat4, part: PartId, out: &mut TriangleSetBuilder) {
-        for (k, t) in self.triangles.iter().enumerate() {
-            let v = |i: u32| Vec3A::from(xf.transform_point3(self.positions[i as usize]));
+        for k in 0..self.triangles.len() {
             let tex = self.texture[k].as_ref().map(|(a, uv)| (a, *uv));
-            out.push(
-                Triangle {
-                    v0: v(t[0]),
-                    v1: v(t[1]),
-                    v2: v(t[2]),
-                },
-                part,
-                self.albedo[k],
-                tex,
-            );
+            out.push(self.triangle(xf, k), part, self.albedo[k], tex);
         }
     }
 }
@@ -451,6 +452,35 @@ pub struct Prop {
     pub joint: usize,
     pub offset: Mat4,
     pub model: Arc<StaticModel>,
+}
+
+impl Prop {
+    /// Prop space to world space, given the character's model matrices.
+    #[inline]
+    pub fn transform(&self, model: &[Mat4]) -> Mat4 {
+        model[self.joint] * self.offset
+    }
+}
+
+/// A posed character: model and skinning matrices, world-space vertices of every
+/// character mesh, and the triangle set with its BVH.
+pub struct PosedCharacter {
+    pub model: Vec<Mat4>,
+    /// `model[j] * inverse_bind[j]`.
+    pub skin: Vec<Mat4>,
+    pub vertices: Vec<Vec<Vec3>>,
+    pub set: TriangleSet,
+}
+
+/// The triangle over vertex positions `world` (one rule for every character triangle).
+#[inline]
+pub fn triangle_over(world: &[Vec3], t: &[u32; 3]) -> Triangle {
+    let v = |i: u32| Vec3A::from(world[i as usize]);
+    Triangle {
+        v0: v(t[0]),
+        v1: v(t[1]),
+        v2: v(t[2]),
+    }
 }
 
 /// Everything the evaluator needs about one scene. Immutable once built; changes build
@@ -794,6 +824,17 @@ impl Scene {
         locals: &[Transform],
         update: BvhUpdate,
     ) -> (TriangleSet, PoseTimes) {
+        let (posed, times) = self.pose_character_full(locals, update);
+        (posed.set, times)
+    }
+
+    /// [`Scene::pose_character_timed`], keeping the intermediate results a partial
+    /// re-pose starts from.
+    pub fn pose_character_full(
+        &self,
+        locals: &[Transform],
+        update: BvhUpdate,
+    ) -> (PosedCharacter, PoseTimes) {
         let t0 = Instant::now();
         let skel = &self.character.skeleton;
         let mut model = vec![Mat4::IDENTITY; skel.len()];
@@ -806,15 +847,14 @@ impl Scene {
             .map(|(m, ib)| *m * *ib)
             .collect();
         let mut out = TriangleSetBuilder::with_capacity(self.character_triangle_count());
-        let mut scratch: Vec<Vec3> = Vec::new();
+        let mut vertices = Vec::with_capacity(self.character.meshes.len());
         let mut k = 0;
         for mesh in &self.character.meshes {
-            scratch.clear();
-            scratch.resize(mesh.vertex_count(), Vec3::ZERO);
+            let mut world = vec![Vec3::ZERO; mesh.vertex_count()];
             match &mesh.bind {
-                MeshBind::Skinned(s) => skin_positions(s, &skin, &mut scratch),
+                MeshBind::Skinned(s) => skin_positions(s, &skin, &mut world),
                 MeshBind::Rigid { joint, positions } => {
-                    for (o, p) in scratch.iter_mut().zip(positions) {
+                    for (o, p) in world.iter_mut().zip(positions) {
                         *o = model[*joint].transform_point3(*p);
                     }
                 }
@@ -822,17 +862,17 @@ impl Scene {
             let first = k;
             push_triangles(
                 &mut out,
-                &scratch,
+                &world,
                 &mesh.triangles,
                 mesh.texture.as_ref(),
                 mesh.albedo,
                 |t| self.triangle_part[first + t],
             );
             k += mesh.triangles.len();
+            vertices.push(world);
         }
         for (prop, &pid) in self.props.iter().zip(&self.prop_part) {
-            prop.model
-                .push_into(model[prop.joint] * prop.offset, pid, &mut out);
+            prop.model.push_into(prop.transform(&model), pid, &mut out);
         }
         let skin_ms = ms(t1);
         let t2 = Instant::now();
@@ -841,12 +881,23 @@ impl Scene {
             BvhUpdate::RefitRest => out.refit(&self.rest_character),
         };
         (
-            set,
+            PosedCharacter {
+                model,
+                skin,
+                vertices,
+                set,
+            },
             PoseTimes {
                 fk_ms,
                 skin_ms,
                 bvh_ms: ms(t2),
             },
         )
+    }
+
+    /// The character at rest: its BVH is the template every refit keeps, and its
+    /// `order` maps BVH slots to character triangles (mesh after mesh, then props).
+    pub fn rest_character(&self) -> &TriangleSet {
+        &self.rest_character
     }
 }

@@ -12,8 +12,9 @@ mod triangles;
 
 pub use camera::{Camera, CameraError, MAX_RASTER_SIDE};
 pub use raster::{
-    trace_isolated, trace_isolated_in, trace_samples, trace_samples_in, Light, LightKind,
-    Perception, PixelWindow, SampleBuffer, TraceStats,
+    lit_with_bounds, shadow_segments_meet, trace_isolated, trace_isolated_in, trace_samples,
+    trace_samples_in, Light, LightKind, LitDecision, Perception, PixelWindow, SampleBuffer,
+    TraceStats,
 };
 pub use texture::AlbedoTexture;
 pub use triangles::{

@@ -89,6 +89,16 @@ impl SampleBuffer {
             .collect()
     }
 
+    /// Every pixel of the buffer.
+    pub fn full_window(&self) -> PixelWindow {
+        PixelWindow {
+            x0: 0,
+            x1: self.width,
+            y0: 0,
+            y1: self.height,
+        }
+    }
+
     /// Whether pixel `k` is perceived for part set `mask`.
     #[inline]
     pub fn perceived(&self, k: usize, mask: &PartMask) -> bool {
@@ -132,7 +142,7 @@ pub fn trace_samples(
 }
 
 /// The pixels a trace visits: columns `x0..x1` of rows `y0..y1`.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct PixelWindow {
     pub x0: u32,
     pub x1: u32,
@@ -150,21 +160,33 @@ impl PixelWindow {
         }
     }
 
-    /// The pixels whose primary ray can meet `set`: the bounding rectangle of its
-    /// bounding box's projected corners plus a pixel of margin (exact: a ray through a
-    /// pixel centre outside it misses the box). The full raster when the box reaches
-    /// behind the camera; empty when the set is.
+    pub const EMPTY: PixelWindow = PixelWindow {
+        x0: 0,
+        x1: 0,
+        y0: 0,
+        y1: 0,
+    };
+
+    /// The pixels whose primary ray can meet `set`: [`PixelWindow::of_box`] of its
+    /// bounding box; empty when the set is.
     pub fn of(set: &TriangleSet, camera: &Camera) -> PixelWindow {
-        let Some(bvh) = set.bvh.as_ref().filter(|b| !b.nodes.is_empty()) else {
-            return PixelWindow {
-                x0: 0,
-                x1: 0,
-                y0: 0,
-                y1: 0,
-            };
-        };
-        let b = bvh.nodes[0].aabb();
-        let (lo, hi) = (Vec3::from(b.min), Vec3::from(b.max));
+        match set.bvh.as_ref().filter(|b| !b.nodes.is_empty()) {
+            Some(bvh) => {
+                let b = bvh.nodes[0].aabb();
+                PixelWindow::of_box(Vec3::from(b.min), Vec3::from(b.max), camera)
+            }
+            None => PixelWindow::EMPTY,
+        }
+    }
+
+    /// The pixels whose primary ray can meet the box `lo..hi`: the bounding rectangle
+    /// of its projected corners plus a pixel of margin (exact: a ray through a pixel
+    /// centre outside it misses the box). The full raster when the box reaches behind
+    /// the camera; empty when the box is inverted (no geometry).
+    pub fn of_box(lo: Vec3, hi: Vec3, camera: &Camera) -> PixelWindow {
+        if !(lo.cmple(hi).all()) {
+            return PixelWindow::EMPTY;
+        }
         let (mut x0, mut x1, mut y0, mut y1) = (f32::MAX, f32::MIN, f32::MAX, f32::MIN);
         for k in 0..8 {
             let c = Vec3::new(
@@ -193,6 +215,54 @@ impl PixelWindow {
             y0: clamp((y0 - 1.5).floor(), camera.height),
             y1: clamp((y1 + 1.5).ceil(), camera.height),
         }
+    }
+
+    /// The bounding window of the entries of a per-pixel part mask (row-major, `width`
+    /// wide) that are not [`PART_BACKGROUND`].
+    pub fn of_parts(parts: &[PartId], width: u32) -> PixelWindow {
+        let mut w = PixelWindow::EMPTY;
+        if width == 0 {
+            return w;
+        }
+        for (k, _) in parts
+            .iter()
+            .enumerate()
+            .filter(|(_, &p)| p != PART_BACKGROUND)
+        {
+            let (x, y) = ((k as u32) % width, (k as u32) / width);
+            w = w.union(PixelWindow {
+                x0: x,
+                x1: x + 1,
+                y0: y,
+                y1: y + 1,
+            });
+        }
+        w
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.x0 >= self.x1 || self.y0 >= self.y1
+    }
+
+    /// The smallest window holding both.
+    pub fn union(self, other: PixelWindow) -> PixelWindow {
+        if self.is_empty() {
+            return other;
+        }
+        if other.is_empty() {
+            return self;
+        }
+        PixelWindow {
+            x0: self.x0.min(other.x0),
+            x1: self.x1.max(other.x1),
+            y0: self.y0.min(other.y0),
+            y1: self.y1.max(other.y1),
+        }
+    }
+
+    #[inline]
+    pub fn contains(&self, x: u32, y: u32) -> bool {
+        x >= self.x0 && x < self.x1 && y >= self.y0 && y < self.y1
     }
 
     pub fn pixel_count(&self) -> u64 {
@@ -268,6 +338,58 @@ pub fn trace_samples_in(
     }
 }
 
+/// One light's unshadowed term at `p` with camera-facing normal `n`: the unit
+/// direction toward it, the shadow-ray `tmax`, and `max(0, n·l)·E_l`; `None` when the
+/// light adds nothing there (behind the surface, outside its cone, degenerate).
+#[inline]
+fn light_term(light: &Light, p: Vec3A, n: Vec3A) -> Option<(Vec3A, f32, f32)> {
+    let (l, dist, e) = match light.kind {
+        LightKind::Point { position } => {
+            let d = Vec3A::from(position) - p;
+            let dist = d.length();
+            (d / dist, dist, light.intensity / (dist * dist))
+        }
+        LightKind::Directional { direction } => (
+            -Vec3A::from(direction).normalize(),
+            f32::INFINITY,
+            light.intensity,
+        ),
+        LightKind::Spot {
+            position,
+            direction,
+            inner_cone,
+            outer_cone,
+        } => {
+            let d = Vec3A::from(position) - p;
+            let dist = d.length();
+            let l = d / dist;
+            let cd = (-l).dot(Vec3A::from(direction).normalize());
+            let scale = 1.0 / (inner_cone.cos() - outer_cone.cos()).max(1e-3);
+            let att = (cd * scale - outer_cone.cos() * scale).clamp(0.0, 1.0);
+            (l, dist, light.intensity / (dist * dist) * att * att)
+        }
+    };
+    if dist.is_nan() || dist <= 0.0 || !e.is_finite() {
+        return None;
+    }
+    let ndl = n.dot(l);
+    if ndl <= 0.0 || e <= 0.0 {
+        return None;
+    }
+    let tmax = if dist.is_finite() {
+        dist * (1.0 - 1e-4)
+    } else {
+        f32::INFINITY
+    };
+    Some((l, tmax, ndl * e))
+}
+
+/// The origin of `p`'s shadow rays.
+#[inline]
+pub(crate) fn shadow_origin(p: Vec3A, n: Vec3A) -> Vec3A {
+    p + n * SHADOW_EPS
+}
+
 /// `ambient + Σ max(0, n·l)·V_l·E_l` at `p` with camera-facing normal `n`, and the
 /// number of shadow rays cast.
 fn shade(
@@ -280,55 +402,105 @@ fn shade(
 ) -> (f32, u64) {
     let mut sum = ambient;
     let mut rays = 0;
-    let origin = p + n * SHADOW_EPS;
+    let origin = shadow_origin(p, n);
     for light in lights {
-        let (l, dist, e) = match light.kind {
-            LightKind::Point { position } => {
-                let d = Vec3A::from(position) - p;
-                let dist = d.length();
-                (d / dist, dist, light.intensity / (dist * dist))
-            }
-            LightKind::Directional { direction } => (
-                -Vec3A::from(direction).normalize(),
-                f32::INFINITY,
-                light.intensity,
-            ),
-            LightKind::Spot {
-                position,
-                direction,
-                inner_cone,
-                outer_cone,
-            } => {
-                let d = Vec3A::from(position) - p;
-                let dist = d.length();
-                let l = d / dist;
-                let cd = (-l).dot(Vec3A::from(direction).normalize());
-                let scale = 1.0 / (inner_cone.cos() - outer_cone.cos()).max(1e-3);
-                let att = (cd * scale - outer_cone.cos() * scale).clamp(0.0, 1.0);
-                (l, dist, light.intensity / (dist * dist) * att * att)
-            }
+        let Some((l, tmax, c)) = light_term(light, p, n) else {
+            continue;
         };
-        if dist.is_nan() || dist <= 0.0 || !e.is_finite() {
-            continue;
-        }
-        let ndl = n.dot(l);
-        if ndl <= 0.0 || e <= 0.0 {
-            continue;
-        }
         if light.casts_shadows {
             rays += 1;
-            let tmax = if dist.is_finite() {
-                dist * (1.0 - 1e-4)
-            } else {
-                f32::INFINITY
-            };
             if environment.occluded(origin, l, tmax) || character.occluded(origin, l, tmax) {
                 continue;
             }
         }
-        sum += ndl * e;
+        sum += c;
     }
     (sum, rays)
+}
+
+/// Whether a shadow segment from `p` (camera-facing normal `n`) toward a
+/// shadow-casting light meets one of `boxes`.
+pub fn shadow_segments_meet(
+    lights: &[Light],
+    p: Vec3A,
+    n: Vec3A,
+    boxes: &[obvhs::aabb::Aabb],
+) -> bool {
+    let origin = shadow_origin(p, n);
+    lights.iter().filter(|l| l.casts_shadows).any(|light| {
+        let Some((l, tmax, _)) = light_term(light, p, n) else {
+            return false;
+        };
+        let ray = obvhs::ray::Ray::new(origin, l, 0.0, tmax);
+        boxes.iter().any(|b| {
+            let t = b.intersect_ray(&ray);
+            t.is_finite() && t <= tmax * (1.0 + 1e-4) + 1e-4
+        })
+    })
+}
+
+/// Whether a hit is perceived, decided with as few shadow rays as the bounds allow.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct LitDecision {
+    /// `albedo · L > τ`, exactly as a full shading computes it.
+    pub lit: bool,
+    /// Shadow rays cast; 0 means no occluder could change the decision.
+    pub shadow_rays: u32,
+}
+
+/// `albedo · L > τ` for a hit at `p` (normal `n`) without computing `L` in full: the
+/// lights are taken in order, and the loop stops as soon as the partial sum already
+/// exceeds τ (later terms only add) or even every remaining light unshadowed cannot
+/// (floating-point addition of non-negative terms is monotone, so both bounds are
+/// exact, not approximations). Shadow rays run only for lights still undecided, and
+/// `occluded(origin, l, tmax)` answers them.
+#[inline]
+pub fn lit_with_bounds(
+    lights: &[Light],
+    ambient: f32,
+    tau: f32,
+    albedo: f32,
+    p: Vec3A,
+    n: Vec3A,
+    mut occluded: impl FnMut(Vec3A, Vec3A, f32) -> bool,
+) -> LitDecision {
+    let mut sum = ambient;
+    let mut rays = 0;
+    let origin = shadow_origin(p, n);
+    for (i, light) in lights.iter().enumerate() {
+        if albedo * sum > tau {
+            return LitDecision {
+                lit: true,
+                shadow_rays: rays,
+            };
+        }
+        let Some((l, tmax, c)) = light_term(light, p, n) else {
+            continue;
+        };
+        if light.casts_shadows {
+            let mut upper = sum + c;
+            for other in &lights[i + 1..] {
+                if let Some((_, _, c2)) = light_term(other, p, n) {
+                    upper += c2;
+                }
+            }
+            if albedo * upper <= tau {
+                return LitDecision {
+                    lit: false,
+                    shadow_rays: rays,
+                };
+            }
+            rays += 1;
+            if occluded(origin, l, tmax) {
+                continue;
+            }
+        }
+        sum += c;
+    }
+    LitDecision {
+        lit: albedo * sum > tau,
+        shadow_rays: rays,
+    }
 }
 
 /// Pixels of the part set `mask` with every other geometry removed and lighting

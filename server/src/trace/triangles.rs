@@ -198,6 +198,59 @@ impl TriangleSet {
 }
 
 impl TriangleSet {
+    /// Makes this set a copy of `other`, reusing this set's allocations (a worker's
+    /// per-step copy of a posed character).
+    pub fn copy_from(&mut self, other: &TriangleSet) {
+        self.tris.clone_from(&other.tris);
+        self.part.clone_from(&other.part);
+        self.albedo.clone_from(&other.albedo);
+        self.texture.clone_from(&other.texture);
+        self.uv.clone_from(&other.uv);
+        self.textures.clone_from(&other.textures);
+        self.order.clone_from(&other.order);
+        match (&mut self.bvh, &other.bvh) {
+            (Some(mine), Some(theirs))
+                if mine.primitive_indices.len() == theirs.primitive_indices.len() =>
+            {
+                mine.nodes.clone_from(&theirs.nodes);
+                mine.primitive_indices.clone_from(&theirs.primitive_indices);
+            }
+            (mine, theirs) => mine.clone_from(theirs),
+        }
+    }
+
+    /// Recomputes the boxes of `leaves` from their triangles, then of `inner` (listed
+    /// children before parents) from their children: a partial refit after the
+    /// triangles of those leaves moved. Gives the same boxes as a full refit.
+    pub fn refit_nodes(&mut self, leaves: &[u32], inner: &[u32]) {
+        let Some(bvh) = self.bvh.as_mut() else {
+            return;
+        };
+        for &i in leaves {
+            let node = &bvh.nodes[i as usize];
+            let (a, n) = (node.first_index as usize, node.prim_count as usize);
+            let b = self.tris[a + 1..a + n]
+                .iter()
+                .fold(self.tris[a].aabb(), |b, t| b.union(&t.aabb()));
+            bvh.nodes[i as usize].set_aabb(b);
+        }
+        for &i in inner {
+            let c = bvh.nodes[i as usize].first_index as usize;
+            let b = bvh.nodes[c].aabb().union(bvh.nodes[c + 1].aabb());
+            bvh.nodes[i as usize].set_aabb(b);
+        }
+    }
+
+    /// Copies the boxes of `leaves` and `inner` back from `other` (same topology).
+    pub fn restore_nodes(&mut self, other: &TriangleSet, leaves: &[u32], inner: &[u32]) {
+        let (Some(bvh), Some(src)) = (self.bvh.as_mut(), other.bvh.as_ref()) else {
+            return;
+        };
+        for &i in leaves.iter().chain(inner) {
+            bvh.nodes[i as usize] = src.nodes[i as usize];
+        }
+    }
+
     /// Builds an untextured set.
     pub fn build(tris: Vec<Triangle>, part: Vec<PartId>, albedo: Vec<f32>) -> TriangleSet {
         assert!(tris.len() == part.len() && tris.len() == albedo.len());

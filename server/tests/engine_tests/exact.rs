@@ -657,6 +657,7 @@ fn tracing_only_the_character_window_gives_the_full_raster_features() {
                     mask: &mask,
                     unoccluded: None,
                     previous: None,
+                    window: full.full_window(),
                 });
                 assert_eq!(v.value, want.value, "{scene_id} {part_set:?} {:?}", q.kind);
                 assert_eq!(v.perceived_pixels, want.perceived_pixels);

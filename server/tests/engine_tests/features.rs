@@ -75,6 +75,7 @@ fn feature_with(
             mask,
             unoccluded: None,
             previous,
+            window: s.full_window(),
         })
         .value
 }

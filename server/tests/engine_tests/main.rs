@@ -11,4 +11,5 @@ mod retarget;
 mod roles;
 mod scenarios;
 mod serve;
+mod step;
 mod units;

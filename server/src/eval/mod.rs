@@ -14,6 +14,9 @@ use crate::trace::{
 
 use std::time::Instant;
 
+mod step;
+pub use step::{StepEvaluator, StepPlan, StepRequest, StepTimes, StepValues};
+
 /// A feature to compute over a part set.
 #[derive(Clone, Copy, Debug)]
 pub struct FeatureQuery {
@@ -108,6 +111,9 @@ pub fn evaluate_with(
     let trace_ms = ms(t1);
 
     let t2 = Instant::now();
+    let feature_window = window.union(previous.map_or(PixelWindow::EMPTY, |p| {
+        PixelWindow::of_parts(p, camera.width)
+    }));
     let values = queries
         .iter()
         .map(|q| {
@@ -119,6 +125,7 @@ pub fn evaluate_with(
                     .find(|(m, _)| *m == q.mask)
                     .map(|(_, b)| &b[..]),
                 previous,
+                window: feature_window,
             };
             feature_for(q.kind).unwrap().evaluate(&input)
         })
