@@ -7,7 +7,7 @@
 //! relative) are independent and run in parallel with rayon.
 use super::{step, ControllerParams, Diagnostics, StepInput, Target, UnitLimits};
 use crate::error::{EngineError, Result};
-use crate::eval::{evaluate, FeatureQuery};
+use crate::eval::{evaluate, FeatureQuery, StepEvaluator, StepRequest};
 use crate::features::FeatureKind;
 use crate::rig::{apply_units, Transform, WarpUnit};
 use crate::scene::Scene;
@@ -61,6 +61,17 @@ pub struct FrameTimes {
     pub evaluations: u32,
 }
 
+impl FrameTimes {
+    /// Adds one evaluation's (or a sum of evaluations') stage times.
+    fn add_evaluation(&mut self, t: &crate::eval::StageTimes) {
+        self.pose_ms += t.pose_ms;
+        self.skin_ms += t.skin_ms;
+        self.bvh_ms += t.bvh_ms;
+        self.trace_ms += t.trace_ms;
+        self.features_ms += t.features_ms;
+    }
+}
+
 #[derive(Clone, Debug)]
 pub struct FrameResult {
     pub omega: Vec<f64>,
@@ -86,6 +97,10 @@ pub struct WarpSession {
     limits: Vec<UnitLimits>,
     /// The previous frame's final mask (motion coverage).
     previous: Option<Vec<PartId>>,
+    /// The fast, exact path for a step's 2W + 1 evaluations.
+    evaluator: StepEvaluator,
+    /// Evaluate every pose of a step in full instead (for benchmarks and checks).
+    naive: bool,
 }
 
 impl WarpSession {
@@ -125,7 +140,16 @@ impl WarpSession {
             limits,
             previous: None,
             config,
+            evaluator: StepEvaluator::new(),
+            naive: false,
         })
+    }
+
+    /// Evaluates each of a step's 2W + 1 poses in full (pose, skin, refit, trace the
+    /// whole window) instead of with the step evaluator's shortcuts. Both give the
+    /// same features; this is the reference the `control_step` benchmark compares with.
+    pub fn set_naive(&mut self, naive: bool) {
+        self.naive = naive;
     }
 
     /// Back to ω = 0 and no previous mask.
@@ -174,49 +198,86 @@ impl WarpSession {
             let want_unwarped = needs_unwarped && it == 0;
             let control = self.config.mode == Mode::Viswarp;
             let n = 1 + if control { 2 * w } else { 0 } + want_unwarped as usize;
-            let omegas: Vec<Option<Vec<f64>>> = (0..n)
-                .map(|i| {
-                    if i == 0 {
-                        Some(self.omega.clone())
-                    } else if control && i <= 2 * w {
-                        let (k, sign) = ((i - 1) / 2, if (i - 1) % 2 == 0 { 1.0 } else { -1.0 });
-                        let mut o = self.omega.clone();
-                        o[k] += sign * h;
-                        Some(o)
-                    } else {
-                        None // the unwarped pose
-                    }
-                })
-                .collect();
             let te = Instant::now();
-            let units = &self.config.units;
             let previous = self.previous.as_deref();
-            let evals: Vec<_> = omegas
-                .par_iter()
-                .map(|o| {
-                    let mut pose = m.to_vec();
-                    if let Some(o) = o {
-                        apply_units(m, units, o, &mut pose);
+            let (s, px, s_plus, s_minus) = if control && !self.naive {
+                let v = self.evaluator.evaluate(&StepRequest {
+                    scene,
+                    animation: m,
+                    units: &self.config.units,
+                    omega: &self.omega,
+                    h,
+                    camera,
+                    queries: &queries,
+                    previous,
+                })?;
+                if want_unwarped {
+                    let e = evaluate(scene, m, camera, &queries, previous);
+                    times.add_evaluation(&e.times);
+                    primary += e.stats.primary_rays;
+                    shadow += e.stats.shadow_rays;
+                    unwarped_values = Some(e.values.iter().map(|v| v.value).collect());
+                }
+                times.add_evaluation(&v.times.reference);
+                times.add_evaluation(&v.times.perturbations);
+                times.evaluations += 1 + 2 * w as u32 + want_unwarped as u32;
+                primary += v.stats.primary_rays;
+                shadow += v.stats.shadow_rays;
+                let s: Vec<f64> = v.center.iter().map(|o| o.value).collect();
+                let px: Vec<u64> = v.center.iter().map(|o| o.perceived_pixels).collect();
+                (s, px, v.s_plus, v.s_minus)
+            } else {
+                let omegas: Vec<Option<Vec<f64>>> = (0..n)
+                    .map(|i| {
+                        if i == 0 {
+                            Some(self.omega.clone())
+                        } else if control && i <= 2 * w {
+                            let (k, sign) =
+                                ((i - 1) / 2, if (i - 1) % 2 == 0 { 1.0 } else { -1.0 });
+                            let mut o = self.omega.clone();
+                            o[k] += sign * h;
+                            Some(o)
+                        } else {
+                            None // the unwarped pose
+                        }
+                    })
+                    .collect();
+                let units = &self.config.units;
+                let evals: Vec<_> = omegas
+                    .par_iter()
+                    .map(|o| {
+                        let mut pose = m.to_vec();
+                        if let Some(o) = o {
+                            apply_units(m, units, o, &mut pose);
+                        }
+                        evaluate(scene, &pose, camera, &queries, previous)
+                    })
+                    .collect();
+                times.evaluations += n as u32;
+                for e in &evals {
+                    times.add_evaluation(&e.times);
+                    primary += e.stats.primary_rays;
+                    shadow += e.stats.shadow_rays;
+                }
+                let s: Vec<f64> = evals[0].values.iter().map(|v| v.value).collect();
+                let px: Vec<u64> = evals[0].values.iter().map(|v| v.perceived_pixels).collect();
+                if want_unwarped {
+                    unwarped_values = Some(evals[n - 1].values.iter().map(|v| v.value).collect());
+                }
+                let (mut s_plus, mut s_minus) = (vec![0.0; w * q], vec![0.0; w * q]);
+                if control {
+                    for k in 0..w {
+                        for (j, v) in evals[1 + 2 * k].values.iter().enumerate() {
+                            s_plus[k * q + j] = v.value;
+                        }
+                        for (j, v) in evals[2 + 2 * k].values.iter().enumerate() {
+                            s_minus[k * q + j] = v.value;
+                        }
                     }
-                    evaluate(scene, &pose, camera, &queries, previous)
-                })
-                .collect();
+                }
+                (s, px, s_plus, s_minus)
+            };
             times.evaluations_ms += te.elapsed().as_secs_f64() * 1e3;
-            times.evaluations += n as u32;
-            for e in &evals {
-                times.pose_ms += e.times.pose_ms;
-                times.skin_ms += e.times.skin_ms;
-                times.bvh_ms += e.times.bvh_ms;
-                times.trace_ms += e.times.trace_ms;
-                times.features_ms += e.times.features_ms;
-                primary += e.stats.primary_rays;
-                shadow += e.stats.shadow_rays;
-            }
-            let s: Vec<f64> = evals[0].values.iter().map(|v| v.value).collect();
-            let px: Vec<u64> = evals[0].values.iter().map(|v| v.perceived_pixels).collect();
-            if want_unwarped {
-                unwarped_values = Some(evals[n - 1].values.iter().map(|v| v.value).collect());
-            }
             if !control {
                 let ds_max = self.config.params.ds_max;
                 let unwarped = unwarped_values.as_deref();
@@ -227,15 +288,6 @@ impl WarpSession {
                     .collect();
                 last = Some((s, px, s_star, Diagnostics::default()));
                 break;
-            }
-            let (mut s_plus, mut s_minus) = (vec![0.0; w * q], vec![0.0; w * q]);
-            for k in 0..w {
-                for (j, v) in evals[1 + 2 * k].values.iter().enumerate() {
-                    s_plus[k * q + j] = v.value;
-                }
-                for (j, v) in evals[2 + 2 * k].values.iter().enumerate() {
-                    s_minus[k * q + j] = v.value;
-                }
             }
             let ts = Instant::now();
             let out = step(&StepInput {
@@ -369,5 +421,29 @@ impl WarpSession {
             primary_rays: e.stats.primary_rays,
             shadow_rays: e.stats.shadow_rays,
         })
+    }
+}
+
+impl WarpSession {
+    /// Replaces the targets from the next frame on (`WarpFrame.targets_set`), validated
+    /// like [`WarpSession::new`]'s (errors name `targets` / `targets[k].…`); on error the
+    /// session is unchanged. ω carries over, so the warp continues from where it is
+    /// toward the new targets. The previous frame's mask is kept only while motion
+    /// coverage was already measured: otherwise it is stale (or absent), and M_{t−1} = ∅.
+    pub fn set_targets(&mut self, targets: Vec<TargetFeature>) -> Result<()> {
+        if targets.is_empty() {
+            return Err(EngineError::invalid(
+                "targets",
+                "a session needs at least one feature target",
+            ));
+        }
+        for (k, t) in targets.iter().enumerate() {
+            t.target.validate(k)?;
+        }
+        if !self.needs_motion_mask() {
+            self.previous = None;
+        }
+        self.config.targets = targets;
+        Ok(())
     }
 }

@@ -62,7 +62,10 @@ struct Footprint {
     vertices: Vec<Vec<u32>>,
     /// Props attached below the unit.
     props: Vec<u32>,
-    /// Moved triangles: BVH slot and corners.
+    /// Moved triangles: index among the character's triangles (mesh after mesh, then
+    /// props) and corners.
+    inputs: Vec<(u32, Corners)>,
+    /// Moved triangles by BVH slot of the bound template, with their corners.
     triangles: Vec<(u32, Corners)>,
     /// Bitset over BVH slots of `triangles`.
     moved: Vec<u64>,
@@ -79,14 +82,15 @@ impl Footprint {
     }
 }
 
-/// Per scene and unit set: each unit's [`Footprint`]. Built once, reused while the
-/// scene's character and BVH template stay the same.
+/// Per scene character and unit set: each unit's [`Footprint`], bound to the BVH
+/// topology the step evaluator refits. Built once, re-bound when that BVH is rebuilt.
 pub struct StepPlan {
     footprints: Vec<Footprint>,
     character: *const crate::scene::CharacterModel,
-    order: Vec<u32>,
     prop_joints: Vec<usize>,
     unit_dofs: Vec<Vec<(usize, bool)>>,
+    /// Generation of the template the slots refer to (0 = unbound).
+    bound_to: u64,
 }
 
 // The raw pointer is only compared, never dereferenced.
@@ -101,40 +105,11 @@ fn unit_key(units: &[WarpUnit]) -> Vec<Vec<(usize, bool)>> {
 }
 
 impl StepPlan {
-    /// Finds what each unit moves on `scene`'s character.
+    /// Finds what each unit moves on `scene`'s character (unbound: call
+    /// [`StepPlan::bind`] before use).
     pub fn new(scene: &Scene, units: &[WarpUnit]) -> StepPlan {
         let character = &scene.character;
         let skel = &character.skeleton;
-        let rest = scene.rest_character();
-        let n_slots = rest.order.len();
-        let mut slot_of = vec![0u32; n_slots];
-        for (slot, &input) in rest.order.iter().enumerate() {
-            slot_of[input as usize] = slot as u32;
-        }
-        // Leaf of every slot, parents and depths of every node.
-        let mut leaf_of = vec![u32::MAX; n_slots];
-        let mut parents = Vec::new();
-        let mut depth = Vec::new();
-        if let Some(bvh) = rest.bvh.as_ref() {
-            for (i, node) in bvh.nodes.iter().enumerate() {
-                if node.is_leaf() {
-                    for s in node.first_index..node.first_index + node.prim_count {
-                        leaf_of[s as usize] = i as u32;
-                    }
-                }
-            }
-            Bvh2::compute_parents(&bvh.nodes, &mut parents);
-            depth = vec![0u32; bvh.nodes.len()];
-            let mut stack = vec![(0usize, 0u32)];
-            while let Some((i, d)) = stack.pop() {
-                depth[i] = d;
-                let node = &bvh.nodes[i];
-                if !node.is_leaf() {
-                    stack.push((node.first_index as usize, d + 1));
-                    stack.push((node.first_index as usize + 1, d + 1));
-                }
-            }
-        }
         let footprints = units
             .iter()
             .map(|unit| {
@@ -149,14 +124,13 @@ impl StepPlan {
                 let joints: Vec<usize> = (0..skel.len()).filter(|&j| moved_joint[j]).collect();
                 let mut fp = Footprint {
                     from: unit.first_joint().min(skel.len()),
-                    moved: vec![0; n_slots.div_ceil(64)],
                     ..Footprint::default()
                 };
                 if joints.is_empty() {
                     fp.vertices = vec![Vec::new(); character.meshes.len()];
                     return fp;
                 }
-                let mut input = 0usize;
+                let mut input = 0u32;
                 for (mi, mesh) in character.meshes.iter().enumerate() {
                     let moved_vertex: Vec<bool> = match &mesh.bind {
                         MeshBind::Skinned(s) => s
@@ -178,9 +152,8 @@ impl StepPlan {
                     );
                     for (t, tri) in mesh.triangles.iter().enumerate() {
                         if tri.iter().any(|&v| moved_vertex[v as usize]) {
-                            let slot = slot_of[input + t];
-                            fp.triangles.push((
-                                slot,
+                            fp.inputs.push((
+                                input + t as u32,
                                 Corners::Mesh {
                                     mesh: mi as u32,
                                     tri: t as u32,
@@ -188,18 +161,18 @@ impl StepPlan {
                             ));
                         }
                     }
-                    input += mesh.triangles.len();
+                    input += mesh.triangles.len() as u32;
                 }
                 for (pi, prop) in scene.props.iter().enumerate() {
-                    let n = prop.model.triangles.len();
+                    let n = prop.model.triangles.len() as u32;
                     if moved_joint[prop.joint] {
                         fp.props.push(pi as u32);
                         for t in 0..n {
-                            fp.triangles.push((
-                                slot_of[input + t],
+                            fp.inputs.push((
+                                input + t,
                                 Corners::Prop {
                                     prop: pi as u32,
-                                    tri: t as u32,
+                                    tri: t,
                                 },
                             ));
                         }
@@ -207,43 +180,93 @@ impl StepPlan {
                     input += n;
                 }
                 fp.joints = joints;
-                let mut is_leaf = vec![false; leaf_of.len().max(parents.len())];
-                let mut is_inner = vec![false; parents.len()];
-                for &(slot, _) in &fp.triangles {
-                    fp.moved[slot as usize >> 6] |= 1 << (slot & 63);
-                    let leaf = leaf_of[slot as usize];
-                    if leaf != u32::MAX && !is_leaf[leaf as usize] {
-                        is_leaf[leaf as usize] = true;
-                        fp.leaves.push(leaf);
-                        let mut i = leaf as usize;
-                        while i != 0 {
-                            i = parents[i] as usize;
-                            if is_inner[i] {
-                                break;
-                            }
-                            is_inner[i] = true;
-                            fp.inner.push(i as u32);
-                        }
-                    }
-                }
-                fp.inner
-                    .sort_by_key(|&i| std::cmp::Reverse(depth[i as usize]));
                 fp
             })
             .collect();
         StepPlan {
             footprints,
             character: Arc::as_ptr(&scene.character),
-            order: rest.order.clone(),
             prop_joints: scene.props.iter().map(|p| p.joint).collect(),
             unit_dofs: unit_key(units),
+            bound_to: 0,
         }
     }
 
-    /// Whether this plan was built for `scene`'s character and BVH template and `units`.
+    /// Maps every footprint onto the slots and nodes of `template`'s BVH.
+    fn bind(&mut self, template: &TriangleSet, generation: u64) {
+        let n_slots = template.order.len();
+        let mut slot_of = vec![0u32; n_slots];
+        for (slot, &input) in template.order.iter().enumerate() {
+            slot_of[input as usize] = slot as u32;
+        }
+        let mut leaf_of = vec![u32::MAX; n_slots];
+        let mut parents = Vec::new();
+        let mut depth = Vec::new();
+        if let Some(bvh) = template.bvh.as_ref() {
+            for (i, node) in bvh.nodes.iter().enumerate() {
+                if node.is_leaf() {
+                    for s in node.first_index..node.first_index + node.prim_count {
+                        leaf_of[s as usize] = i as u32;
+                    }
+                }
+            }
+            Bvh2::compute_parents(&bvh.nodes, &mut parents);
+            depth = vec![0u32; bvh.nodes.len()];
+            let mut stack = vec![(0usize, 0u32)];
+            while let Some((i, d)) = stack.pop() {
+                depth[i] = d;
+                let node = &bvh.nodes[i];
+                if !node.is_leaf() {
+                    stack.push((node.first_index as usize, d + 1));
+                    stack.push((node.first_index as usize + 1, d + 1));
+                }
+            }
+        }
+        let mut is_leaf = vec![false; parents.len()];
+        let mut is_inner = vec![false; parents.len()];
+        for fp in &mut self.footprints {
+            fp.triangles.clear();
+            fp.triangles.extend(
+                fp.inputs
+                    .iter()
+                    .filter(|(i, _)| (*i as usize) < n_slots)
+                    .map(|&(i, c)| (slot_of[i as usize], c)),
+            );
+            fp.moved = vec![0; n_slots.div_ceil(64)];
+            fp.leaves.clear();
+            fp.inner.clear();
+            for &(slot, _) in &fp.triangles {
+                fp.moved[slot as usize >> 6] |= 1 << (slot & 63);
+                let leaf = leaf_of[slot as usize];
+                if leaf != u32::MAX && !is_leaf[leaf as usize] {
+                    is_leaf[leaf as usize] = true;
+                    fp.leaves.push(leaf);
+                    let mut i = leaf as usize;
+                    while i != 0 {
+                        i = parents[i] as usize;
+                        if is_inner[i] {
+                            break;
+                        }
+                        is_inner[i] = true;
+                        fp.inner.push(i as u32);
+                    }
+                }
+            }
+            for &l in &fp.leaves {
+                is_leaf[l as usize] = false;
+            }
+            for &i in &fp.inner {
+                is_inner[i as usize] = false;
+            }
+            fp.inner
+                .sort_by_key(|&i| std::cmp::Reverse(depth[i as usize]));
+        }
+        self.bound_to = generation;
+    }
+
+    /// Whether this plan was built for `scene`'s character and props and `units`.
     pub fn fits(&self, scene: &Scene, units: &[WarpUnit]) -> bool {
         std::ptr::eq(self.character, Arc::as_ptr(&scene.character))
-            && self.order == scene.rest_character().order
             && self.prop_joints.len() == scene.props.len()
             && self
                 .prop_joints
@@ -253,6 +276,18 @@ impl StepPlan {
             && self.unit_dofs == unit_key(units)
     }
 }
+
+/// The BVH topology the step evaluator refits: built for some earlier reference pose
+/// and rebuilt when refitting has loosened it past [`REBUILD_AREA_RATIO`].
+struct Template {
+    set: TriangleSet,
+    area: f32,
+    generation: u64,
+}
+
+/// Rebuild the template when the refit BVH's summed node area exceeds the fresh
+/// build's by this factor (traversal cost grows with it).
+pub const REBUILD_AREA_RATIO: f32 = 1.3;
 
 /// One step's inputs.
 #[derive(Clone, Copy)]
@@ -313,6 +348,9 @@ struct Reference {
     unoccluded: Vec<(PartMask, Vec<bool>)>,
     /// Per unit, its moved triangles' bounds at θ.
     before: Vec<Aabb>,
+    /// Per unit and visibility mask, the bounds at θ of its moved triangles in the mask
+    /// (inflated like every box a slab test here meets).
+    before_masked: Vec<Vec<Aabb>>,
 }
 
 /// A worker's copy of the reference, modified by a perturbation and restored after.
@@ -328,6 +366,8 @@ struct Scratch {
     set: TriangleSet,
     samples: SampleBuffer,
     unoccluded: Vec<Vec<bool>>,
+    /// Per visibility mask, the bounds of the moved triangles in it after the move.
+    after_masked: Vec<Aabb>,
     patched: Vec<u32>,
     iso_patched: Vec<(u32, u32)>,
     /// Per pixel, the perturbation that last re-traced it (1-based; 0 = none).
@@ -339,6 +379,10 @@ struct Scratch {
 /// worker thread between steps.
 pub struct StepEvaluator {
     plan: Option<StepPlan>,
+    template: Option<Template>,
+    template_generation: u64,
+    /// BVH rebuilds so far (the template's first build included).
+    pub rebuilds: u64,
     reference: Reference,
     scratch: Vec<Mutex<Scratch>>,
     generation: u64,
@@ -382,6 +426,20 @@ impl Ctx<'_> {
     /// environment hit.
     #[inline]
     fn trace(&self, character: &TriangleSet, dir: Vec3A, env: (f32, u32)) -> PixelResult {
+        self.trace_from(character, dir, env, NO_HIT)
+    }
+
+    /// [`Ctx::trace`] given a known hit `candidate` `(t, slot)` of this ray on
+    /// `character` (`t = ∞` for none): the traversal then only has to look in front of
+    /// it, which culls most of the BVH. The closest hit is the same either way.
+    #[inline]
+    fn trace_from(
+        &self,
+        character: &TriangleSet,
+        dir: Vec3A,
+        env: (f32, u32),
+        candidate: (f32, u32),
+    ) -> PixelResult {
         let perception = &self.scene.perception;
         let mut r = PixelResult {
             env,
@@ -390,7 +448,16 @@ impl Ctx<'_> {
             lit: false,
             shadow_rays: 0,
         };
-        match character.closest_hit(self.origin, dir, env.0) {
+        let hit = if candidate.0 < env.0 {
+            Some(
+                character
+                    .closest_hit(self.origin, dir, candidate.0)
+                    .unwrap_or((candidate.0, candidate.1 as usize)),
+            )
+        } else {
+            character.closest_hit(self.origin, dir, env.0)
+        };
+        match hit {
             Some((t, k)) => {
                 r.hit = (t, k as u32);
                 r.part = character.part[k];
@@ -465,6 +532,9 @@ impl StepEvaluator {
     pub fn new() -> StepEvaluator {
         StepEvaluator {
             plan: None,
+            template: None,
+            template_generation: 0,
+            rebuilds: 0,
             reference: Reference::default(),
             scratch: (0..rayon::current_num_threads().max(1))
                 .map(|_| Mutex::new(Scratch::default()))
@@ -486,14 +556,46 @@ impl StepEvaluator {
         let scene = req.scene;
         if !self.plan.as_ref().is_some_and(|p| p.fits(scene, req.units)) {
             self.plan = Some(StepPlan::new(scene, req.units));
+            self.template = None;
         }
-        let plan = self.plan.as_ref().expect("just built");
         self.generation += 1;
         let mut values = StepValues::default();
-        let reference = &mut self.reference;
         let mut theta = req.animation.to_vec();
         apply_units(req.animation, req.units, req.omega, &mut theta);
-        values.times.reference = build_reference(reference, plan, req, &theta, &mut values);
+
+        // Pose θ over the template, rebuilding it when it has grown too loose.
+        let tp = Instant::now();
+        let (mut posed, mut pose_times) =
+            scene.pose_character_over(&theta, self.template.as_ref().map(|t| &t.set));
+        let loose = self
+            .template
+            .as_ref()
+            .is_none_or(|t| posed.set.bvh_area() > REBUILD_AREA_RATIO * t.area);
+        if loose {
+            (posed, pose_times) = scene.pose_character_over(&theta, None);
+            self.template_generation += 1;
+            self.rebuilds += 1;
+            self.template = Some(Template {
+                area: posed.set.bvh_area(),
+                set: posed.set.clone(),
+                generation: self.template_generation,
+            });
+        }
+        pose_times.bvh_ms = ms(tp) - pose_times.fk_ms - pose_times.skin_ms;
+        let plan = self.plan.as_mut().expect("just built");
+        let template = self.template.as_ref().expect("just built");
+        if plan.bound_to != template.generation {
+            plan.bind(&template.set, template.generation);
+        }
+        let plan = &*plan;
+        values.times.reference = build_reference(
+            &mut self.reference,
+            plan,
+            req,
+            posed,
+            pose_times,
+            &mut values,
+        );
 
         let (w, q) = (req.units.len(), req.queries.len());
         self.outputs.clear();
@@ -626,13 +728,13 @@ fn build_reference(
     r: &mut Reference,
     plan: &StepPlan,
     req: &StepRequest,
-    theta: &[Transform],
+    posed: PosedCharacter,
+    pose_times: crate::scene::PoseTimes,
     values: &mut StepValues,
 ) -> StageTimes {
     let scene = req.scene;
     let camera = req.camera;
     let t0 = Instant::now();
-    let (posed, pose_times) = scene.pose_character_full(theta, crate::scene::BvhUpdate::RefitRest);
     let t1 = Instant::now();
     let ctx = Ctx {
         scene,
@@ -767,6 +869,24 @@ fn build_reference(
             })
         })
         .collect();
+    r.before_masked = plan
+        .footprints
+        .iter()
+        .map(|fp| {
+            r.unoccluded
+                .iter()
+                .map(|(mask, _)| {
+                    fp.triangles
+                        .iter()
+                        .filter(|&&(slot, _)| mask.contains(set.part[slot as usize]))
+                        .fold(Aabb::INVALID, |b, &(slot, _)| {
+                            b.union(&set.tris[slot as usize].aabb())
+                        })
+                })
+                .map(inflated)
+                .collect()
+        })
+        .collect();
     r.posed = Some(posed);
     StageTimes {
         pose_ms: pose_times.fk_ms,
@@ -774,7 +894,7 @@ fn build_reference(
         bvh_ms: pose_times.bvh_ms,
         trace_ms,
         features_ms,
-        total_ms: ms(t0),
+        total_ms: ms(t0) + pose_times.fk_ms + pose_times.skin_ms + pose_times.bvh_ms,
     }
 }
 
@@ -870,6 +990,9 @@ fn perturb(
         }
     }
     let mut after = Aabb::INVALID;
+    s.after_masked.clear();
+    s.after_masked
+        .resize(reference.unoccluded.len(), Aabb::INVALID);
     for &(slot, corners) in &fp.triangles {
         let tri = match corners {
             Corners::Mesh { mesh, tri } => triangle_over(
@@ -880,8 +1003,17 @@ fn perturb(
                 .model
                 .triangle(s.prop_xf[prop as usize], tri as usize),
         };
-        after = after.union(&tri.aabb());
+        let b = tri.aabb();
+        after = after.union(&b);
+        for ((mask, _), a) in reference.unoccluded.iter().zip(s.after_masked.iter_mut()) {
+            if mask.contains(s.set.part[slot as usize]) {
+                *a = a.union(&b);
+            }
+        }
         s.set.tris[slot as usize] = tri;
+    }
+    for a in s.after_masked.iter_mut() {
+        *a = inflated(*a);
     }
     let t2 = Instant::now();
     times.skin_ms = ms(t1);
@@ -934,7 +1066,22 @@ fn perturb(
                 } else {
                     ctx.env_hit(dir)
                 };
-                let px = ctx.trace(&s.set, dir, env);
+                // A hit this ray is known to have after the move: the reference hit if
+                // it did not move, else the same triangle where it is now.
+                let candidate = if !ref_hit.0.is_finite() {
+                    NO_HIT
+                } else if !hit_moved {
+                    ref_hit
+                } else {
+                    let t = s.set.tris[ref_hit.1 as usize]
+                        .intersect(&Ray::new(ctx.origin, dir, 0.0, env.0));
+                    if t < env.0 {
+                        (t, ref_hit.1)
+                    } else {
+                        NO_HIT
+                    }
+                };
+                let px = ctx.trace_from(&s.set, dir, env, candidate);
                 retraced += 1;
                 stats.primary_rays += 1 + !in_reference as u64;
                 stats.shadow_rays += px.shadow_rays as u64;
@@ -946,7 +1093,13 @@ fn perturb(
                 s.stamp[idx] = token;
             }
             for (m, (mask, _)) in reference.unoccluded.iter().enumerate() {
-                let now = s.set.closest_hit_in(ctx.origin, dir, mask).is_some();
+                // Only the mask's own moved triangles can change its unoccluded pixels.
+                if reference.before_masked[k][m].intersect_ray(&ray) == f32::INFINITY
+                    && s.after_masked[m].intersect_ray(&ray) == f32::INFINITY
+                {
+                    continue;
+                }
+                let now = s.set.hits_any_in(ctx.origin, dir, mask);
                 stats.primary_rays += 1;
                 if now != s.unoccluded[m][idx] {
                     s.unoccluded[m][idx] = now;
@@ -1025,5 +1178,13 @@ fn perturb(
         s.model[fp.from..].copy_from_slice(&posed.model[fp.from..]);
     }
     times.total_ms = ms(t0);
+    tracing::trace!(
+        unit = %req.units[k].name,
+        sign,
+        moved_triangles = fp.triangles.len(),
+        rect_pixels = rect.pixel_count(),
+        retraced,
+        "perturbation"
+    );
     (times, stats, retraced)
 }

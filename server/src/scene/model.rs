@@ -835,6 +835,21 @@ impl Scene {
         locals: &[Transform],
         update: BvhUpdate,
     ) -> (PosedCharacter, PoseTimes) {
+        let template = match update {
+            BvhUpdate::Rebuild => None,
+            BvhUpdate::RefitRest => Some(&self.rest_character),
+        };
+        self.pose_character_over(locals, template)
+    }
+
+    /// [`Scene::pose_character_full`] that refits the BVH of `template` (the same
+    /// character posed another way, e.g. an earlier frame), or builds a new BVH when
+    /// `template` is `None`.
+    pub fn pose_character_over(
+        &self,
+        locals: &[Transform],
+        template: Option<&TriangleSet>,
+    ) -> (PosedCharacter, PoseTimes) {
         let t0 = Instant::now();
         let skel = &self.character.skeleton;
         let mut model = vec![Mat4::IDENTITY; skel.len()];
@@ -876,9 +891,9 @@ impl Scene {
         }
         let skin_ms = ms(t1);
         let t2 = Instant::now();
-        let set = match update {
-            BvhUpdate::Rebuild => out.build(),
-            BvhUpdate::RefitRest => out.refit(&self.rest_character),
+        let set = match template {
+            None => out.build(),
+            Some(t) => out.refit(t),
         };
         (
             PosedCharacter {

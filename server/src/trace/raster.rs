@@ -532,7 +532,7 @@ pub fn trace_isolated_in(
         }
         for i in window.x0..window.x1 {
             let dir = camera.ray_direction(i, j as u32);
-            row[i as usize] = character.closest_hit_in(origin, dir, mask).is_some();
+            row[i as usize] = character.hits_any_in(origin, dir, mask);
         }
     });
     window.pixel_count()

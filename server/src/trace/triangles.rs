@@ -327,6 +327,39 @@ impl TriangleSet {
         found.then_some((hit.t, hit.primitive_id as usize))
     }
 
+    /// Whether the ray `origin + t·dir`, `t ≥ 0`, meets a triangle whose part is in
+    /// `mask` (the same answer as `closest_hit_in(..).is_some()`, stopping at the first).
+    #[inline]
+    pub fn hits_any_in(&self, origin: Vec3A, dir: Vec3A, mask: &PartMask) -> bool {
+        match &self.bvh {
+            None => false,
+            Some(bvh) => !bvh.ray_traverse_miss(
+                Ray::new(origin, dir, 0.0, f32::INFINITY),
+                |r, id| {
+                    if mask.contains(self.part[id]) {
+                        self.tris[id].intersect(r)
+                    } else {
+                        f32::INFINITY
+                    }
+                },
+            ),
+        }
+    }
+
+    /// Half the summed surface area of the BVH's node boxes: how loose a refit BVH has
+    /// become relative to a fresh build (traversal cost grows with it).
+    pub fn bvh_area(&self) -> f32 {
+        self.bvh.as_ref().map_or(0.0, |b| {
+            b.nodes
+                .iter()
+                .map(|n| {
+                    let d = (n.aabb().max - n.aabb().min).max(Vec3A::ZERO);
+                    d.x * d.y + d.y * d.z + d.z * d.x
+                })
+                .sum()
+        })
+    }
+
     /// Whether any triangle lies on the segment `origin + t·dir`, `t ∈ [0, tmax)`.
     #[inline]
     pub fn occluded(&self, origin: Vec3A, dir: Vec3A, tmax: f32) -> bool {

@@ -342,3 +342,69 @@ fn step_rejects_bad_input_with_the_field() {
         .unwrap();
     assert!(v.s_plus.is_empty() && v.center.len() == q.len());
 }
+
+#[test]
+fn fast_and_naive_sessions_warp_identically_frame_by_frame() {
+    use viswarp_server::control::{
+        ControllerParams, Mode, SessionConfig, Target, TargetFeature, TargetKind, WarpSession,
+    };
+    let sc = scene("pillar");
+    let units = standard_units(&sc.character.skeleton, sc.roles.as_ref().unwrap()).unwrap();
+    let target = |kind, parts: &[&str], t| TargetFeature {
+        query: FeatureQuery {
+            kind,
+            mask: mask(sc, parts),
+        },
+        target: Target {
+            kind: t,
+            weight: 1.0,
+        },
+    };
+    let config = SessionConfig {
+        units,
+        targets: vec![
+            target(
+                FeatureKind::Coverage,
+                &["hand_r", "head", "torso"],
+                TargetKind::Maximize,
+            ),
+            target(
+                FeatureKind::MotionCoverage,
+                &["hand_r"],
+                TargetKind::Maximize,
+            ),
+            target(FeatureKind::Visibility, &["hand_r"], TargetKind::Maximize),
+        ],
+        params: ControllerParams {
+            iterations_per_frame: 2,
+            ..ControllerParams::default()
+        },
+        mode: Mode::Viswarp,
+        report_unwarped: true,
+    };
+    let mut fast = WarpSession::new(config.clone()).unwrap();
+    let mut slow = WarpSession::new(config).unwrap();
+    slow.set_naive(true);
+    let cam = camera(35.0, 3.2, 64);
+    let clip = sc.clip("wave_right").unwrap();
+    let mut moved = 0.0f64;
+    for f in 0..6 {
+        let mut m = sc.rest_pose();
+        clip.sample(0.3 + f as f32 / 15.0, &mut m);
+        let a = fast.frame(sc, &m, &cam).unwrap();
+        let b = slow.frame(sc, &m, &cam).unwrap();
+        assert_eq!(a.omega, b.omega, "frame {f}: ω");
+        assert_eq!(a.s, b.s, "frame {f}: s");
+        assert_eq!(a.unwarped, b.unwarped, "frame {f}: unwarped");
+        assert_eq!(a.diagnostics, b.diagnostics, "frame {f}: diagnostics");
+        moved = moved.max(a.omega.iter().fold(0.0, |m, w| m.max(w.abs())));
+        println!(
+            "frame {f}: fast {:.1} ms ({} primary rays), naive {:.1} ms ({} primary rays)",
+            a.times.total_ms, a.primary_rays, b.times.total_ms, b.primary_rays
+        );
+    }
+    assert!(
+        moved > 0.01,
+        "the controller must have warped (max |ω| {moved})"
+    );
+}
