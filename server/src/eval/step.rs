@@ -86,16 +86,13 @@ impl Footprint {
 /// topology the step evaluator refits. Built once, re-bound when that BVH is rebuilt.
 pub struct StepPlan {
     footprints: Vec<Footprint>,
-    character: *const crate::scene::CharacterModel,
+    /// Held, so that its address cannot be reused by another character.
+    character: Arc<crate::scene::CharacterModel>,
     prop_joints: Vec<usize>,
     unit_dofs: Vec<Vec<(usize, bool)>>,
     /// Generation of the template the slots refer to (0 = unbound).
     bound_to: u64,
 }
-
-// The raw pointer is only compared, never dereferenced.
-unsafe impl Send for StepPlan {}
-unsafe impl Sync for StepPlan {}
 
 fn unit_key(units: &[WarpUnit]) -> Vec<Vec<(usize, bool)>> {
     units
@@ -185,7 +182,7 @@ impl StepPlan {
             .collect();
         StepPlan {
             footprints,
-            character: Arc::as_ptr(&scene.character),
+            character: scene.character.clone(),
             prop_joints: scene.props.iter().map(|p| p.joint).collect(),
             unit_dofs: unit_key(units),
             bound_to: 0,
@@ -266,7 +263,7 @@ impl StepPlan {
 
     /// Whether this plan was built for `scene`'s character and props and `units`.
     pub fn fits(&self, scene: &Scene, units: &[WarpUnit]) -> bool {
-        std::ptr::eq(self.character, Arc::as_ptr(&scene.character))
+        Arc::ptr_eq(&self.character, &scene.character)
             && self.prop_joints.len() == scene.props.len()
             && self
                 .prop_joints
@@ -283,6 +280,8 @@ struct Template {
     set: TriangleSet,
     area: f32,
     generation: u64,
+    /// Per node, the parts below it (for pruned unoccluded tests).
+    node_parts: Arc<Vec<PartMask>>,
 }
 
 /// Rebuild the template when the refit BVH's summed node area exceeds the fresh
@@ -348,6 +347,15 @@ struct Reference {
     unoccluded: Vec<(PartMask, Vec<bool>)>,
     /// Per unit, its moved triangles' bounds at θ.
     before: Vec<Aabb>,
+    /// Per BVH node of the template, the parts below it.
+    node_parts: Arc<Vec<PartMask>>,
+    template_generation: u64,
+    /// What `env` was traced for: the environment hits stay valid while the camera and
+    /// the environment do, from step to step.
+    /// Holding the environment keeps its address from being reused by another.
+    env_for: Option<(Camera, Arc<TriangleSet>)>,
+    /// Per pixel, whether `env` holds its environment hit.
+    env_known: Vec<bool>,
     /// Per unit and visibility mask, the bounds at θ of its moved triangles in the mask
     /// (inflated like every box a slab test here meets).
     before_masked: Vec<Vec<Aabb>>,
@@ -357,6 +365,8 @@ struct Reference {
 #[derive(Default)]
 struct Scratch {
     generation: u64,
+    /// Template generation of the topology `set` holds.
+    template_generation: u64,
     omega: Vec<f64>,
     locals: Vec<Transform>,
     model: Vec<Mat4>,
@@ -576,6 +586,7 @@ impl StepEvaluator {
             self.template_generation += 1;
             self.rebuilds += 1;
             self.template = Some(Template {
+                node_parts: Arc::new(posed.set.node_parts()),
                 area: posed.set.bvh_area(),
                 set: posed.set.clone(),
                 generation: self.template_generation,
@@ -588,6 +599,8 @@ impl StepEvaluator {
             plan.bind(&template.set, template.generation);
         }
         let plan = &*plan;
+        self.reference.node_parts = template.node_parts.clone();
+        self.reference.template_generation = template.generation;
         values.times.reference = build_reference(
             &mut self.reference,
             plan,
@@ -745,8 +758,17 @@ fn build_reference(
     let n = camera.pixel_count();
     let w = camera.width as usize;
     r.samples.resize(camera.width, camera.height);
-    r.env.clear();
-    r.env.resize(n, NO_HIT);
+    let same_env = r
+        .env_for
+        .as_ref()
+        .is_some_and(|(c, e)| c == camera && Arc::ptr_eq(e, &scene.environment));
+    if !same_env || r.env.len() != n {
+        r.env_for = Some((*camera, scene.environment.clone()));
+        r.env.clear();
+        r.env.resize(n, NO_HIT);
+        r.env_known.clear();
+        r.env_known.resize(n, false);
+    }
     r.hit.clear();
     r.hit.resize(n, NO_HIT);
     let window = r.window;
@@ -757,15 +779,20 @@ fn build_reference(
         .zip(r.samples.lit.par_chunks_mut(w))
         .zip(r.env.par_chunks_mut(w))
         .zip(r.hit.par_chunks_mut(w))
+        .zip(r.env_known.par_chunks_mut(w))
         .enumerate()
-        .map(|(j, (((part, lit), env), hit))| {
+        .map(|(j, ((((part, lit), env), hit), known))| {
             if (j as u32) < window.y0 || (j as u32) >= window.y1 {
                 return (0u64, 0u64);
             }
             let mut shadow = 0u64;
             for i in window.x0 as usize..window.x1 as usize {
                 let dir = camera.ray_direction(i as u32, j as u32);
-                let px = ctx.trace(set, dir, ctx.env_hit(dir));
+                if !known[i] {
+                    env[i] = ctx.env_hit(dir);
+                    known[i] = true;
+                }
+                let px = ctx.trace(set, dir, env[i]);
                 env[i] = px.env;
                 hit[i] = px.hit;
                 part[i] = px.part;
@@ -829,10 +856,21 @@ fn build_reference(
     r.unoccluded
         .resize_with(masks.len(), || (PartMask::default(), Vec::new()));
     r.unoccluded.truncate(masks.len());
+    let node_parts = &r.node_parts;
     for (slot, mask) in r.unoccluded.iter_mut().zip(&masks) {
         slot.0 = *mask;
-        values.stats.primary_rays +=
-            crate::trace::trace_isolated_in(set, mask, camera, window, &mut slot.1);
+        slot.1.clear();
+        slot.1.resize(n, false);
+        slot.1.par_chunks_mut(w).enumerate().for_each(|(j, row)| {
+            if (j as u32) < window.y0 || (j as u32) >= window.y1 {
+                return;
+            }
+            for i in window.x0..window.x1 {
+                let dir = camera.ray_direction(i, j as u32);
+                row[i as usize] = set.hits_any_in_pruned(node_parts, ctx.origin, dir, mask);
+            }
+        });
+        values.stats.primary_rays += window.pixel_count();
     }
     let trace_ms = ms(t1);
 
@@ -917,7 +955,12 @@ impl Scratch {
         for (dst, src) in self.vertices.iter_mut().zip(&posed.vertices) {
             dst.clone_from(src);
         }
-        self.set.copy_from(&posed.set);
+        if self.template_generation == reference.template_generation {
+            self.set.copy_geometry_from(&posed.set);
+        } else {
+            self.set.copy_from(&posed.set);
+            self.template_generation = reference.template_generation;
+        }
         self.samples.width = reference.samples.width;
         self.samples.height = reference.samples.height;
         self.samples.part.clone_from(&reference.samples.part);
@@ -1099,7 +1142,9 @@ fn perturb(
                 {
                     continue;
                 }
-                let now = s.set.hits_any_in(ctx.origin, dir, mask);
+                let now = s
+                    .set
+                    .hits_any_in_pruned(&reference.node_parts, ctx.origin, dir, mask);
                 stats.primary_rays += 1;
                 if now != s.unoccluded[m][idx] {
                     s.unoccluded[m][idx] = now;

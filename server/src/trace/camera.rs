@@ -22,7 +22,7 @@ pub enum CameraError {
 /// Largest raster side the estimator accepts.
 pub const MAX_RASTER_SIDE: u32 = 1024;
 
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Camera {
     pub position: Vec3,
     pub forward: Vec3,

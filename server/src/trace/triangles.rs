@@ -38,6 +38,23 @@ impl PartMask {
     pub fn is_empty(&self) -> bool {
         self.0.iter().all(|w| *w == 0)
     }
+
+    /// Whether the two sets share a part.
+    #[inline]
+    pub fn intersects(&self, other: &PartMask) -> bool {
+        (0..4).any(|k| self.0[k] & other.0[k] != 0)
+    }
+
+    /// Both sets' parts.
+    #[inline]
+    pub fn union(&self, other: &PartMask) -> PartMask {
+        PartMask([
+            self.0[0] | other.0[0],
+            self.0[1] | other.0[1],
+            self.0[2] | other.0[2],
+            self.0[3] | other.0[3],
+        ])
+    }
 }
 
 impl FromIterator<PartId> for PartMask {
@@ -219,6 +236,21 @@ impl TriangleSet {
         }
     }
 
+    /// [`TriangleSet::copy_from`] for a set already holding a copy of `other`'s
+    /// topology and triangle data: copies only what posing changes (positions, boxes).
+    pub fn copy_geometry_from(&mut self, other: &TriangleSet) {
+        match (&mut self.bvh, &other.bvh) {
+            (Some(mine), Some(theirs))
+                if mine.nodes.len() == theirs.nodes.len()
+                    && self.tris.len() == other.tris.len() =>
+            {
+                self.tris.copy_from_slice(&other.tris);
+                mine.nodes.copy_from_slice(&theirs.nodes);
+            }
+            _ => self.copy_from(other),
+        }
+    }
+
     /// Recomputes the boxes of `leaves` from their triangles, then of `inner` (listed
     /// children before parents) from their children: a partial refit after the
     /// triangles of those leaves moved. Gives the same boxes as a full refit.
@@ -333,17 +365,96 @@ impl TriangleSet {
     pub fn hits_any_in(&self, origin: Vec3A, dir: Vec3A, mask: &PartMask) -> bool {
         match &self.bvh {
             None => false,
-            Some(bvh) => !bvh.ray_traverse_miss(
-                Ray::new(origin, dir, 0.0, f32::INFINITY),
-                |r, id| {
+            Some(bvh) => {
+                !bvh.ray_traverse_miss(Ray::new(origin, dir, 0.0, f32::INFINITY), |r, id| {
                     if mask.contains(self.part[id]) {
                         self.tris[id].intersect(r)
                     } else {
                         f32::INFINITY
                     }
-                },
-            ),
+                })
+            }
         }
+    }
+
+    /// Per BVH node, the parts of the triangles below it (depends only on the BVH's
+    /// topology, so one computation serves every refit of it).
+    pub fn node_parts(&self) -> Vec<PartMask> {
+        let Some(bvh) = self.bvh.as_ref() else {
+            return Vec::new();
+        };
+        let mut out = vec![PartMask::default(); bvh.nodes.len()];
+        if bvh.nodes.is_empty() {
+            return out;
+        }
+        // Post-order: a node after both its children.
+        let mut stack = vec![(0usize, false)];
+        while let Some((i, children_done)) = stack.pop() {
+            let node = &bvh.nodes[i];
+            if node.is_leaf() {
+                let (a, n) = (node.first_index as usize, node.prim_count as usize);
+                out[i] = self.part[a..a + n].iter().copied().collect();
+            } else if children_done {
+                let c = node.first_index as usize;
+                out[i] = out[c].union(&out[c + 1]);
+            } else {
+                stack.push((i, true));
+                stack.push((node.first_index as usize, false));
+                stack.push((node.first_index as usize + 1, false));
+            }
+        }
+        out
+    }
+
+    /// [`TriangleSet::hits_any_in`] that skips subtrees holding no part of `mask`
+    /// (`node_parts` from [`TriangleSet::node_parts`] of this topology). Node and
+    /// triangle tests are obvhs's own, so the answer is the same.
+    #[inline]
+    pub fn hits_any_in_pruned(
+        &self,
+        node_parts: &[PartMask],
+        origin: Vec3A,
+        dir: Vec3A,
+        mask: &PartMask,
+    ) -> bool {
+        let Some(bvh) = self.bvh.as_ref() else {
+            return false;
+        };
+        if bvh.nodes.is_empty() || node_parts.len() != bvh.nodes.len() {
+            return self.hits_any_in(origin, dir, mask);
+        }
+        let ray = Ray::new(origin, dir, 0.0, f32::INFINITY);
+        let mut stack = [0u32; 128];
+        let mut top = 1usize;
+        while top > 0 {
+            top -= 1;
+            let i = stack[top] as usize;
+            if !node_parts[i].intersects(mask) {
+                continue;
+            }
+            let node = &bvh.nodes[i];
+            // Culled exactly when obvhs culls (`t < tmax` fails, NaN included).
+            let t = node.aabb().intersect_ray(&ray);
+            if t.partial_cmp(&ray.tmax) != Some(std::cmp::Ordering::Less) {
+                continue;
+            }
+            if node.is_leaf() {
+                let (a, n) = (node.first_index as usize, node.prim_count as usize);
+                for k in a..a + n {
+                    if mask.contains(self.part[k]) && self.tris[k].intersect(&ray) < ray.tmax {
+                        return true;
+                    }
+                }
+            } else if top + 2 <= stack.len() {
+                stack[top] = node.first_index;
+                stack[top + 1] = node.first_index + 1;
+                top += 2;
+            } else {
+                // Deeper than the fixed stack: finish with the unpruned traversal.
+                return self.hits_any_in(origin, dir, mask);
+            }
+        }
+        false
     }
 
     /// Half the summed surface area of the BVH's node boxes: how loose a refit BVH has

@@ -209,12 +209,14 @@ fn step_matches_naive_where_shadows_decide_what_is_perceived() {
         0.05,
     );
     // The pillar with τ raised so that both lights' shadows matter.
-    let mut changes = SceneChanges::default();
-    changes.perception = Some(viswarp_server::trace::Perception {
-        lighting_enabled: true,
-        ambient: 0.05,
-        tau: 0.12,
-    });
+    let changes = SceneChanges {
+        perception: Some(viswarp_server::trace::Perception {
+            lighting_enabled: true,
+            ambient: 0.05,
+            tau: 0.12,
+        }),
+        ..SceneChanges::default()
+    };
     let raised = sc_with(scene("pillar"), &changes);
     let (_, _) = check(
         "pillar τ=0.12",
@@ -329,7 +331,7 @@ fn step_rejects_bad_input_with_the_field() {
             "previous_mask",
         ),
     ] {
-        let e = eval.evaluate(&r).err().expect("rejected");
+        let e = eval.evaluate(&r).expect_err("rejected");
         assert!(e.to_string().contains(field), "{field}: {e}");
     }
     // W = 0: only θ is evaluated.
@@ -407,4 +409,68 @@ fn fast_and_naive_sessions_warp_identically_frame_by_frame() {
         moved > 0.01,
         "the controller must have warped (max |ω| {moved})"
     );
+}
+
+#[test]
+fn one_evaluator_follows_a_moved_occluder_and_a_moved_camera() {
+    use viswarp_server::scene::NodeOverride;
+    // The evaluator keeps environment hits between steps while camera and environment
+    // stay; moving the pillar or the camera must invalidate them.
+    let sc = scene("pillar");
+    let units = standard_units(&sc.character.skeleton, sc.roles.as_ref().unwrap()).unwrap();
+    let mut m = sc.rest_pose();
+    sc.clip("wave_right").unwrap().sample(0.5, &mut m);
+    let q = queries(sc);
+    let omega = vec![0.05; units.len()];
+    let hidden = sc_with(
+        sc,
+        &SceneChanges {
+            node_overrides: vec![NodeOverride {
+                node: "pillar".into(),
+                transform: None,
+                hidden: true,
+            }],
+            ..SceneChanges::default()
+        },
+    );
+    let mut eval = StepEvaluator::new();
+    let front = camera(0.0, 3.2, 64);
+    let side = camera(30.0, 3.2, 64);
+    for (label, s, cam) in [
+        ("pillar", sc, &front),
+        ("pillar again", sc, &front),
+        ("pillar hidden", &hidden, &front),
+        ("pillar hidden, side", &hidden, &side),
+        ("pillar, side", sc, &side),
+    ] {
+        let v = eval
+            .evaluate(&StepRequest {
+                scene: s,
+                animation: &m,
+                units: &units,
+                omega: &omega,
+                h: 0.05,
+                camera: cam,
+                queries: &q,
+                previous: None,
+            })
+            .unwrap();
+        let center: Vec<f64> = v.center.iter().map(|o| o.value).collect();
+        assert_eq!(
+            center,
+            naive(s, &m, &units, &omega, cam, &q, None),
+            "{label}"
+        );
+        for k in [0usize, 7, 15, 20] {
+            let mut o = omega.clone();
+            o[k] += 0.05;
+            let want = naive(s, &m, &units, &o, cam, &q, None);
+            assert_eq!(
+                &v.s_plus[k * q.len()..(k + 1) * q.len()],
+                &want[..],
+                "{label} unit {k}"
+            );
+        }
+        println!("{label}: coverage of the upper body {:.5}", center[0]);
+    }
 }
