@@ -229,6 +229,8 @@ impl StepPlan {
                     .filter(|(i, _)| (*i as usize) < n_slots)
                     .map(|&(i, c)| (slot_of[i as usize], c)),
             );
+            // Slot order: rewriting and restoring triangles then walks memory forward.
+            fp.triangles.sort_unstable_by_key(|&(slot, _)| slot);
             fp.moved = vec![0; n_slots.div_ceil(64)];
             fp.leaves.clear();
             fp.inner.clear();
@@ -287,6 +289,10 @@ struct Template {
 /// Rebuild the template when the refit BVH's summed node area exceeds the fresh
 /// build's by this factor (traversal cost grows with it).
 pub const REBUILD_AREA_RATIO: f32 = 1.3;
+
+/// How the template is built: slower than a per-pose build, since every perturbation
+/// of every step until the next rebuild traces it.
+const TEMPLATE_BUILD: obvhs::BvhBuildParams = obvhs::BvhBuildParams::medium_build();
 
 /// One step's inputs.
 #[derive(Clone, Copy)]
@@ -575,14 +581,17 @@ impl StepEvaluator {
 
         // Pose θ over the template, rebuilding it when it has grown too loose.
         let tp = Instant::now();
-        let (mut posed, mut pose_times) =
-            scene.pose_character_over(&theta, self.template.as_ref().map(|t| &t.set));
+        let (mut posed, mut pose_times) = scene.pose_character_over(
+            &theta,
+            self.template.as_ref().map(|t| &t.set),
+            TEMPLATE_BUILD,
+        );
         let loose = self
             .template
             .as_ref()
             .is_none_or(|t| posed.set.bvh_area() > REBUILD_AREA_RATIO * t.area);
         if loose {
-            (posed, pose_times) = scene.pose_character_over(&theta, None);
+            (posed, pose_times) = scene.pose_character_over(&theta, None, TEMPLATE_BUILD);
             self.template_generation += 1;
             self.rebuilds += 1;
             self.template = Some(Template {
@@ -898,33 +907,28 @@ fn build_reference(
         })
         .collect();
     let features_ms = ms(t2);
-    r.before = plan
+    // Each unit's moved bounds at θ, overall and per visibility mask (one pass each).
+    let masks = &r.unoccluded;
+    let (before, before_masked): (Vec<Aabb>, Vec<Vec<Aabb>>) = plan
         .footprints
-        .iter()
+        .par_iter()
         .map(|fp| {
-            fp.triangles.iter().fold(Aabb::INVALID, |b, &(slot, _)| {
-                b.union(&set.tris[slot as usize].aabb())
-            })
+            let mut all = Aabb::INVALID;
+            let mut masked = vec![Aabb::INVALID; masks.len()];
+            for &(slot, _) in &fp.triangles {
+                let b = set.tris[slot as usize].aabb();
+                all = all.union(&b);
+                for ((mask, _), m) in masks.iter().zip(masked.iter_mut()) {
+                    if mask.contains(set.part[slot as usize]) {
+                        *m = m.union(&b);
+                    }
+                }
+            }
+            (all, masked.into_iter().map(inflated).collect())
         })
-        .collect();
-    r.before_masked = plan
-        .footprints
-        .iter()
-        .map(|fp| {
-            r.unoccluded
-                .iter()
-                .map(|(mask, _)| {
-                    fp.triangles
-                        .iter()
-                        .filter(|&&(slot, _)| mask.contains(set.part[slot as usize]))
-                        .fold(Aabb::INVALID, |b, &(slot, _)| {
-                            b.union(&set.tris[slot as usize].aabb())
-                        })
-                })
-                .map(inflated)
-                .collect()
-        })
-        .collect();
+        .unzip();
+    r.before = before;
+    r.before_masked = before_masked;
     r.posed = Some(posed);
     StageTimes {
         pose_ms: pose_times.fk_ms,

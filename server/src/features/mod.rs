@@ -42,9 +42,17 @@ pub struct FeatureInput<'a> {
 impl FeatureInput<'_> {
     /// Iterates `(x, y)` of the perceived pixels `M(P)`.
     pub fn perceived(&self) -> impl Iterator<Item = (u32, u32)> + '_ {
-        self.pixels()
-            .filter(|&(_, _, k)| self.samples.perceived(k, self.mask))
-            .map(|(x, y, _)| (x, y))
+        let (w, win) = (self.samples.width, self.window);
+        (win.y0..win.y1).flat_map(move |y| {
+            let row = (y * w) as usize;
+            let (lit, part) = (
+                &self.samples.lit[row..row + w as usize],
+                &self.samples.part[row..row + w as usize],
+            );
+            (win.x0..win.x1)
+                .filter(move |&x| lit[x as usize] && self.mask.contains(part[x as usize]))
+                .map(move |x| (x, y))
+        })
     }
 
     /// `(x, y, index)` of every pixel of the window.

@@ -1,5 +1,6 @@
 //! Linear blend skinning.
 use glam::{Mat4, Vec3};
+use rayon::prelude::*;
 
 /// A mesh bound to skeleton joints: bind-pose positions plus up to four joint
 /// influences per vertex. Influences index the skeleton directly (the importer maps
@@ -18,9 +19,15 @@ pub struct SkinnedMesh {
 /// When `out` is shorter than the mesh, or an influence names a joint outside `skin`.
 pub fn skin_positions(mesh: &SkinnedMesh, skin: &[Mat4], out: &mut [Vec3]) {
     assert!(out.len() >= mesh.positions.len());
-    for (v, o) in out.iter_mut().enumerate().take(mesh.positions.len()) {
-        *o = skin_vertex(mesh, skin, v);
-    }
+    const CHUNK: usize = 2048;
+    out[..mesh.positions.len()]
+        .par_chunks_mut(CHUNK)
+        .enumerate()
+        .for_each(|(c, chunk)| {
+            for (i, o) in chunk.iter_mut().enumerate() {
+                *o = skin_vertex(mesh, skin, c * CHUNK + i);
+            }
+        });
 }
 
 /// Vertex `v` of [`skin_positions`] alone (partial re-skinning uses the same arithmetic,

@@ -14,6 +14,7 @@ use crate::trace::{
 };
 use glam::{Mat4, Vec2, Vec3, Vec3A};
 use obvhs::triangle::Triangle;
+use obvhs::BvhBuildParams;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -839,16 +840,17 @@ impl Scene {
             BvhUpdate::Rebuild => None,
             BvhUpdate::RefitRest => Some(&self.rest_character),
         };
-        self.pose_character_over(locals, template)
+        self.pose_character_over(locals, template, BvhBuildParams::fast_build())
     }
 
     /// [`Scene::pose_character_full`] that refits the BVH of `template` (the same
     /// character posed another way, e.g. an earlier frame), or builds a new BVH when
-    /// `template` is `None`.
+    /// `template` is `None` (with `build`'s parameters).
     pub fn pose_character_over(
         &self,
         locals: &[Transform],
         template: Option<&TriangleSet>,
+        build: BvhBuildParams,
     ) -> (PosedCharacter, PoseTimes) {
         let t0 = Instant::now();
         let skel = &self.character.skeleton;
@@ -892,7 +894,7 @@ impl Scene {
         let skin_ms = ms(t1);
         let t2 = Instant::now();
         let set = match template {
-            None => out.build(),
+            None => out.build_with(build),
             Some(t) => out.refit(t),
         };
         (

@@ -7,6 +7,7 @@ use obvhs::{
     triangle::Triangle,
     BvhBuildParams,
 };
+use rayon::prelude::*;
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -146,14 +147,16 @@ impl TriangleSetBuilder {
 
     /// Builds the BVH (PLOC, `fast_build`) and stores the triangle data in its order.
     pub fn build(self) -> TriangleSet {
+        self.build_with(BvhBuildParams::fast_build())
+    }
+
+    /// [`TriangleSetBuilder::build`] with other obvhs build parameters (a slower build
+    /// traces faster; worth it for a BVH that many refits reuse).
+    pub fn build_with(self, params: BvhBuildParams) -> TriangleSet {
         if self.set.tris.is_empty() {
             return TriangleSet::default();
         }
-        let mut bvh = build_bvh2_from_tris(
-            &self.set.tris,
-            BvhBuildParams::fast_build(),
-            &mut Duration::default(),
-        );
+        let mut bvh = build_bvh2_from_tris(&self.set.tris, params, &mut Duration::default());
         let order = std::mem::take(&mut bvh.primitive_indices);
         bvh.primitive_indices = (0..order.len() as u32).collect();
         self.set.permuted(order, bvh)
@@ -172,15 +175,16 @@ impl TriangleSetBuilder {
         }
         let mut set = self.set.permuted(template.order.clone(), tbvh.clone());
         let bvh = set.bvh.as_mut().expect("just set");
-        for node in bvh.nodes.iter_mut() {
-            if node.is_leaf() {
+        let tris = &set.tris;
+        bvh.nodes.par_chunks_mut(1024).for_each(|nodes| {
+            for node in nodes.iter_mut().filter(|n| n.is_leaf()) {
                 let (a, n) = (node.first_index as usize, node.prim_count as usize);
-                let b = set.tris[a + 1..a + n]
+                let b = tris[a + 1..a + n]
                     .iter()
-                    .fold(set.tris[a].aabb(), |b, t| b.union(&t.aabb()));
+                    .fold(tris[a].aabb(), |b, t| b.union(&t.aabb()));
                 node.set_aabb(b);
             }
-        }
+        });
         bvh.refit_all();
         set
     }
