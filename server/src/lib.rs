@@ -28,6 +28,7 @@ pub mod eval;
 pub mod export;
 pub mod features;
 pub mod rig;
+pub mod scenarios;
 pub mod scene;
 pub mod service;
 pub mod trace;

@@ -84,6 +84,8 @@ pub struct FrameResult {
     pub perceived_pixels: Vec<u64>,
     pub s_star: Vec<f64>,
     pub unwarped: Option<Vec<f64>>,
+    /// `|M(P)|` of each target's part set in the unwarped pose, with `unwarped`.
+    pub unwarped_pixels: Option<Vec<u64>>,
     pub diagnostics: Diagnostics,
     pub iterations: u32,
     pub times: FrameTimes,
@@ -193,6 +195,7 @@ impl WarpSession {
             self.config.params.iterations_per_frame.max(1)
         };
         let mut unwarped_values: Option<Vec<f64>> = None;
+        let mut unwarped_pixels: Option<Vec<u64>> = None;
         for it in 0..iterations {
             // Evaluation 0: θ; 1..=2W: θ ± h e_k; last: m(t) when needed (first iteration only).
             let want_unwarped = needs_unwarped && it == 0;
@@ -217,6 +220,7 @@ impl WarpSession {
                     primary += e.stats.primary_rays;
                     shadow += e.stats.shadow_rays;
                     unwarped_values = Some(e.values.iter().map(|v| v.value).collect());
+                    unwarped_pixels = Some(e.values.iter().map(|v| v.perceived_pixels).collect());
                 }
                 times.add_evaluation(&v.times.reference);
                 times.add_evaluation(&v.times.perturbations);
@@ -263,6 +267,13 @@ impl WarpSession {
                 let px: Vec<u64> = evals[0].values.iter().map(|v| v.perceived_pixels).collect();
                 if want_unwarped {
                     unwarped_values = Some(evals[n - 1].values.iter().map(|v| v.value).collect());
+                    unwarped_pixels = Some(
+                        evals[n - 1]
+                            .values
+                            .iter()
+                            .map(|v| v.perceived_pixels)
+                            .collect(),
+                    );
                 }
                 let (mut s_plus, mut s_minus) = (vec![0.0; w * q], vec![0.0; w * q]);
                 if control {
@@ -322,6 +333,7 @@ impl WarpSession {
             perceived_pixels,
             s_star,
             unwarped: unwarped_values,
+            unwarped_pixels,
             diagnostics,
             iterations,
             times,
@@ -374,13 +386,16 @@ impl WarpSession {
             .normalize();
         let queries: Vec<FeatureQuery> = self.config.targets.iter().map(|t| t.query).collect();
         let e = evaluate(scene, &warped, camera, &queries, self.previous.as_deref());
-        let unwarped = self.config.report_unwarped.then(|| {
-            evaluate(scene, m, camera, &queries, None)
-                .values
-                .iter()
-                .map(|v| v.value)
-                .collect::<Vec<f64>>()
-        });
+        let unwarped_eval = self
+            .config
+            .report_unwarped
+            .then(|| evaluate(scene, m, camera, &queries, self.previous.as_deref()).values);
+        let unwarped: Option<Vec<f64>> = unwarped_eval
+            .as_ref()
+            .map(|u| u.iter().map(|v| v.value).collect());
+        let unwarped_pixels = unwarped_eval
+            .as_ref()
+            .map(|u| u.iter().map(|v| v.perceived_pixels).collect());
         if self.needs_motion_mask() {
             self.previous = Some(e.samples.perceived_parts());
         }
@@ -415,6 +430,7 @@ impl WarpSession {
             s,
             s_star,
             unwarped,
+            unwarped_pixels,
             diagnostics: Diagnostics::default(),
             iterations: 1,
             times,

@@ -255,21 +255,32 @@ pub fn features(
     specs
         .iter()
         .enumerate()
-        .map(|(k, s)| {
-            let f = format!("{field}[{k}]");
-            let kind = feature_kind(s.kind, &format!("{f}.kind"))?;
-            let mask = part_mask(scene, &s.parts, &format!("{f}.parts"))?;
-            if crate::features::feature_for(kind).is_none() {
-                return Err(EngineError::Unimplemented(format!(
-                    "{f}.kind: {} is accepted by the contract but its estimator is not implemented yet (estimator issue)",
-                    kind_label(kind)
-                )));
-            }
-            name_field(&s.name, &format!("{f}.name"))?;
-            let name = if s.name.is_empty() { format!("{}:{}", kind_label(kind), s.parts.join("+")) } else { s.name.clone() };
-            Ok(ResolvedFeature { query: FeatureQuery { kind, mask }, name, kind: s.kind, parts: s.parts.clone() })
-        })
+        .map(|(k, s)| feature(scene, s, &format!("{field}[{k}]")))
         .collect()
+}
+
+/// One feature spec; `field` is its path (e.g. `config.targets[2].feature`).
+pub fn feature(scene: &Scene, s: &pb::FeatureSpec, field: &str) -> Result<ResolvedFeature> {
+    let kind = feature_kind(s.kind, &format!("{field}.kind"))?;
+    let mask = part_mask(scene, &s.parts, &format!("{field}.parts"))?;
+    if crate::features::feature_for(kind).is_none() {
+        return Err(EngineError::Unimplemented(format!(
+            "{field}.kind: {} is accepted by the contract but its estimator is not implemented yet (estimator issue)",
+            kind_label(kind)
+        )));
+    }
+    name_field(&s.name, &format!("{field}.name"))?;
+    let name = if s.name.is_empty() {
+        format!("{}:{}", kind_label(kind), s.parts.join("+"))
+    } else {
+        s.name.clone()
+    };
+    Ok(ResolvedFeature {
+        query: FeatureQuery { kind, mask },
+        name,
+        kind: s.kind,
+        parts: s.parts.clone(),
+    })
 }
 
 /// A transform; unset parts default to identity (scale (1, 1, 1)).

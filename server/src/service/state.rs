@@ -32,6 +32,8 @@ pub struct SessionInner {
     pub last_used: Instant,
     /// The last clip time, continued by `dt_s` when a frame has no pose.
     pub clip: Option<pb::ClipTime>,
+    /// The last frame's camera, used when a frame leaves `camera` unset.
+    pub camera: Option<crate::trace::Camera>,
 }
 
 impl SessionSlot {
@@ -49,6 +51,7 @@ impl SessionSlot {
                 idle,
                 last_used: Instant::now(),
                 clip: None,
+                camera: None,
             }),
         }
     }

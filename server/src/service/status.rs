@@ -20,10 +20,3 @@ impl From<EngineError> for Status {
         }
     }
 }
-
-/// The answer of an RPC that a later release implements.
-pub fn unimplemented(rpc: &str, issue: &str) -> Status {
-    Status::unimplemented(format!(
-        "{rpc} is part of the v1 contract but not implemented yet ({issue})"
-    ))
-}

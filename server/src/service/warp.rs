@@ -1,17 +1,23 @@
 //! WarpService: `WarpSession` (bidirectional stream) and its unary twin `WarpStep`.
 //! A session's state lives in [`State::sessions`] until its stream ends, it is closed,
-//! or it idles past its timeout. `WarpClip` warps a whole clip offline with a private
-//! session and exports the result as GLB and BVH ([`crate::export`]).
+//! or it idles past its timeout; a frame's `targets_set` replaces its targets from that
+//! frame on. `WarpClip` warps a whole clip offline with a private session — a clip of
+//! the scene, or of an uploaded clip asset retargeted onto the scene's character — and
+//! exports the result as GLB and BVH ([`crate::export`]).
 use super::convert::{self, ResolvedFeature};
 use super::perception::{camera_or_default, run_blocking, with_changes};
 use super::state::{SessionSlot, State};
-use super::status::unimplemented;
 use crate::control::{
     ControllerParams, Mode, SessionConfig, Target, TargetFeature, TargetKind, WarpSession,
 };
 use crate::error::{EngineError, Result};
 use crate::eval::evaluate;
-use crate::rig::{custom_unit, standard_unit, standard_units, AxisFrame, StandardUnit, WarpUnit};
+use crate::rig::{
+    custom_unit, retarget_clip, standard_unit, standard_units, AxisFrame, Clip, StandardUnit,
+    WarpUnit,
+};
+use crate::scene::library::AssetRecord;
+use crate::scene::roles::find_roles;
 use crate::scene::Scene;
 use crate::trace::Camera;
 use glam::{Quat, Vec3};
@@ -122,26 +128,29 @@ fn prefix(e: EngineError, f: &str) -> EngineError {
     }
 }
 
+/// Feature targets; `field` is their path (`config.targets`, `frame.targets_set`) and
+/// every error names an element below it (`config.targets[2].feature.parts[0]`).
+/// Value ranges are checked by [`WarpSession`] (see [`rebase`]).
 fn targets(
     scene: &Scene,
     list: &[pb::FeatureTarget],
+    field: &str,
 ) -> Result<(Vec<TargetFeature>, Vec<ResolvedFeature>)> {
     if list.is_empty() || list.len() > MAX_TARGETS {
         return Err(EngineError::invalid(
-            "config.targets",
-            format!("must hold 1..={MAX_TARGETS} targets"),
+            field,
+            format!("must hold 1..={MAX_TARGETS} targets, got {}", list.len()),
         ));
     }
-    let specs: Vec<pb::FeatureSpec> = list
-        .iter()
-        .map(|t| t.feature.clone().unwrap_or_default())
-        .collect();
-    let resolved = convert::features(scene, &specs, "config.targets[].feature")?;
-    let tf = list
-        .iter()
-        .zip(&resolved)
+    list.iter()
         .enumerate()
-        .map(|(k, (t, r))| {
+        .map(|(k, t)| {
+            let f = format!("{field}[{k}]");
+            let spec = t
+                .feature
+                .as_ref()
+                .ok_or_else(|| EngineError::invalid(format!("{f}.feature"), "is required"))?;
+            let r = convert::feature(scene, spec, &format!("{f}.feature"))?;
             use pb::feature_target::Target as T;
             let kind = match &t.target {
                 Some(T::Absolute(v)) => TargetKind::Absolute(*v),
@@ -153,23 +162,44 @@ fn targets(
                 Some(T::Direction(d)) if *d == pb::TargetDirection::Minimize as i32 => {
                     TargetKind::Minimize
                 }
-                _ => {
+                Some(T::Direction(d)) => {
                     return Err(EngineError::invalid(
-                        format!("config.targets[{k}].target"),
+                        format!("{f}.direction"),
+                        format!("must be MAXIMIZE or MINIMIZE, got {d}"),
+                    ))
+                }
+                None => {
+                    return Err(EngineError::invalid(
+                        format!("{f}.target"),
                         "set absolute, a relative target or a direction",
                     ))
                 }
             };
-            Ok(TargetFeature {
+            let target = TargetFeature {
                 query: r.query,
                 target: Target {
                     kind,
                     weight: t.weight,
                 },
-            })
+            };
+            Ok((target, r))
         })
-        .collect::<Result<Vec<_>>>()?;
-    Ok((tf, resolved))
+        .collect::<Result<Vec<_>>>()
+        .map(|v| v.into_iter().unzip())
+}
+
+/// The engine names targets `targets` / `targets[k].…`; in a request they live at
+/// `field` (`config.targets`, `frame.targets_set`).
+fn rebase(e: EngineError, field: &str) -> EngineError {
+    match e {
+        EngineError::InvalidArgument { field: f, message } if f.starts_with("targets") => {
+            EngineError::InvalidArgument {
+                field: format!("{field}{}", &f["targets".len()..]),
+                message,
+            }
+        }
+        other => other,
+    }
 }
 
 fn params(p: Option<&pb::ControllerParams>) -> Result<(ControllerParams, Mode)> {
@@ -208,7 +238,7 @@ fn open(
     c: &pb::WarpConfig,
 ) -> Result<(String, Arc<SessionSlot>, pb::WarpSessionStarted)> {
     let p = prepare(state, c)?;
-    let session = WarpSession::new(p.config)?;
+    let session = WarpSession::new(p.config).map_err(|e| rebase(e, "config.targets"))?;
     let (id, slot) = state.open_session(SessionSlot::new(session, p.scene, p.resolved, p.idle))?;
     Ok((
         id.clone(),
@@ -220,20 +250,29 @@ fn open(
     ))
 }
 
-/// Runs one frame of a session (blocking: the evaluations are CPU work).
+/// Runs one frame of a session (blocking: the evaluations are CPU work). The frame is
+/// validated in full before it changes the session, so a rejected WarpStep frame leaves
+/// the session as it was.
 fn frame(slot: &SessionSlot, f: &pb::WarpFrame) -> Result<pb::WarpFrameResult> {
     let mut st = slot.inner.lock().expect("session lock");
     st.last_used = Instant::now();
-    if !f.targets_set.is_empty() {
-        return Err(EngineError::Unimplemented(
-            "frame.targets_set is not implemented yet (controller issue)".into(),
+    let stored = st.scene.clone();
+    let new_targets = if f.targets_set.is_empty() {
+        None
+    } else {
+        Some(targets(&stored, &f.targets_set, "frame.targets_set")?)
+    };
+    // Unset: the previous frame's camera (the scene's default on the first frame).
+    let camera = match (&f.camera, st.camera) {
+        (None, Some(previous)) => previous,
+        (given, _) => camera_or_default(&stored, given.as_ref()).map_err(|e| prefix(e, "frame"))?,
+    };
+    if !(f.dt_s.is_finite() && f.dt_s >= 0.0) {
+        return Err(EngineError::invalid(
+            "frame.dt_s",
+            format!("must be finite and >= 0 seconds, got {}", f.dt_s),
         ));
     }
-    if f.reset {
-        st.session.reset();
-    }
-    let stored = st.scene.clone();
-    let camera = camera_or_default(&stored, f.camera.as_ref()).map_err(|e| prefix(e, "frame"))?;
     let pose = match (&f.pose, &st.clip) {
         (None, Some(c)) => {
             // Continue the previous clip by dt_s.
@@ -245,16 +284,27 @@ fn frame(slot: &SessionSlot, f: &pb::WarpFrame) -> Result<pb::WarpFrameResult> {
         }
         (p, _) => p.clone(),
     };
+    let m = convert::pose(&stored, pose.as_ref(), "frame.pose")?;
+    let changes = convert::scene_changes(f.scene_changes.as_ref(), "frame.scene_changes")?;
+    let scene = with_changes(stored, &changes)?;
+    if let Some((tf, resolved)) = new_targets {
+        st.session
+            .set_targets(tf)
+            .map_err(|e| rebase(e, "frame.targets_set"))?;
+        st.features = resolved;
+    }
     if let Some(pb::Pose {
         source: Some(pb::pose::Source::Clip(c)),
     }) = &pose
     {
         st.clip = Some(c.clone());
     }
-    let m = convert::pose(&stored, pose.as_ref(), "frame.pose")?;
-    let changes = convert::scene_changes(f.scene_changes.as_ref(), "frame.scene_changes")?;
-    let scene = with_changes(stored, &changes)?;
+    if f.reset {
+        st.session.reset();
+    }
     let r = st.session.frame(&scene, &m, &camera)?;
+    st.camera = Some(camera);
+    super::metrics::record_frame(&r.times);
     let skel = &scene.character.skeleton;
     let mut joints: Vec<usize> = st
         .session
@@ -322,7 +372,13 @@ fn frame(slot: &SessionSlot, f: &pb::WarpFrame) -> Result<pb::WarpFrameResult> {
             evaluations: r.times.evaluations,
         }),
         unwarped_features: r.unwarped.as_ref().map_or_else(Vec::new, |u| {
-            u.iter().enumerate().map(|(k, &v)| value(k, v, 0)).collect()
+            u.iter()
+                .enumerate()
+                .map(|(k, &v)| {
+                    let px = r.unwarped_pixels.as_ref().map_or(0, |p| p[k]);
+                    value(k, v, px)
+                })
+                .collect()
         }),
         delta_omega: r.delta_omega.clone(),
         primary_rays: r.primary_rays,
@@ -437,16 +493,20 @@ impl WarpService for Warp {
     ) -> Result<Response<pb::WarpClipResponse>, Status> {
         let t0 = Instant::now();
         let req = request.into_inner();
-        if !req.clip_asset_id.is_empty() {
-            return Err(unimplemented(
-                "WarpClip with clip_asset_id",
-                "meanwhile create a scene with the asset in clip_asset_ids and name its clip in `clip`",
-            ));
-        }
-        let plan = clip_plan(&self.state, &req)?;
-        let mut reply = run_blocking(&self.state, move || run_clip(plan)).await??;
+        let mut reply = if req.clip_asset_id.is_empty() {
+            let plan = clip_plan(&self.state, &req)?;
+            run_blocking(&self.state, move || run_clip(plan)).await??
+        } else {
+            // Retargeting the asset's clip is CPU work too: keep it off the async threads.
+            let state = self.state.clone();
+            run_blocking(&self.state, move || {
+                clip_plan(&state, &req).and_then(run_clip)
+            })
+            .await??
+        };
         if let Some(t) = reply.timings.as_mut() {
             t.total_ms = t0.elapsed().as_secs_f64() * 1e3;
+            super::metrics::record_evaluations(t.evaluations as u64);
         }
         Ok(Response::new(reply))
     }
@@ -468,7 +528,7 @@ struct Prepared {
 fn prepare(state: &State, c: &pb::WarpConfig) -> Result<Prepared> {
     let scene = state.scene(&c.scene_id, "config.scene_id")?;
     let units = units(&scene, &c.units)?;
-    let (targets, resolved) = targets(&scene, &c.targets)?;
+    let (targets, resolved) = targets(&scene, &c.targets, "config.targets")?;
     let (params, mode) = params(c.controller.as_ref())?;
     let idle = if c.idle_timeout_s == 0.0 {
         DEFAULT_IDLE
@@ -582,7 +642,8 @@ enum ClipCamera {
 /// A validated `WarpClip` request.
 struct ClipPlan {
     prepared: Prepared,
-    clip: String,
+    /// The clip to warp, on the scene's character.
+    clip: Clip,
     changes: crate::scene::SceneChanges,
     /// None: the scene's default camera.
     camera: Option<ClipCamera>,
@@ -717,8 +778,94 @@ fn track_camera(keys: &[CameraKey], t: f32) -> Result<Camera> {
     })
 }
 
-/// Validates a `WarpClip` request (cheap checks, before any evaluation).
+/// The clip `name` (empty: the first) of a clip asset, retargeted by role onto the
+/// scene's character as a scene's `clip_asset_ids` are: the source's roles found from
+/// its skinned joints, its own key rate kept (at most 240 Hz).
+fn asset_clip(scene: &Scene, asset: &AssetRecord, name: &str) -> Result<Clip> {
+    let src = &asset.imported;
+    let known = || {
+        src.clips
+            .iter()
+            .map(|c| c.name.as_str())
+            .collect::<Vec<_>>()
+            .join(", ")
+    };
+    if src.clips.is_empty() {
+        return Err(EngineError::invalid(
+            "clip_asset_id",
+            format!("asset '{}' has no clips", asset.id),
+        ));
+    }
+    let clip = if name.is_empty() {
+        &src.clips[0]
+    } else {
+        src.clips.iter().find(|c| c.name == name).ok_or_else(|| {
+            EngineError::invalid(
+                "clip",
+                format!(
+                    "unknown clip '{name}' in asset '{}' (known: {})",
+                    asset.id,
+                    known()
+                ),
+            )
+        })?
+    };
+    let target_roles = scene.roles.as_ref().ok_or_else(|| {
+        EngineError::invalid(
+            "clip_asset_id",
+            format!(
+                "the character of scene '{}' has no humanoid role map to retarget onto",
+                scene.id
+            ),
+        )
+    })?;
+    let candidates = (!src.skin_joints.is_empty()).then_some(&src.skin_joints[..]);
+    let source_roles = find_roles(&src.skeleton, candidates, &[])
+        .map_err(|e| EngineError::invalid("clip_asset_id", format!("asset '{}': {e}", asset.id)))?;
+    let rate = clip
+        .tracks
+        .iter()
+        .find(|t| t.times.len() > 1)
+        .map(|t| 1.0 / (t.times[1] - t.times[0]).max(1.0 / 240.0))
+        .unwrap_or(30.0);
+    retarget_clip(
+        &src.skeleton,
+        &source_roles,
+        clip,
+        &scene.character.skeleton,
+        target_roles,
+        &clip.name,
+        rate,
+    )
+    .map_err(|e| {
+        EngineError::invalid(
+            "clip_asset_id",
+            format!("retargeting '{}' of asset '{}': {e}", clip.name, asset.id),
+        )
+    })
+}
+
+/// Validates a `WarpClip` request (cheap checks, before any evaluation; retargeting a
+/// clip asset's clip is the one costly step).
 fn clip_plan(state: &State, req: &pb::WarpClipRequest) -> Result<ClipPlan> {
+    // An unknown asset is NOT_FOUND whatever else the request holds.
+    let asset = if req.clip_asset_id.is_empty() {
+        None
+    } else {
+        convert::name_field(&req.clip_asset_id, "clip_asset_id")?;
+        let found = state
+            .assets
+            .read()
+            .expect("asset lock")
+            .get(&req.clip_asset_id)
+            .cloned();
+        Some(found.ok_or_else(|| {
+            EngineError::not_found(
+                "clip_asset_id",
+                format!("asset '{}' not found", req.clip_asset_id),
+            )
+        })?)
+    };
     let c = req
         .config
         .as_ref()
@@ -726,33 +873,45 @@ fn clip_plan(state: &State, req: &pb::WarpClipRequest) -> Result<ClipPlan> {
     let mut prepared = prepare(state, c)?;
     convert::name_field(&req.clip, "clip")?;
     let scene = &prepared.scene;
-    let known = || {
-        scene
-            .clips
-            .iter()
-            .map(|c| c.name.as_str())
-            .collect::<Vec<_>>()
-            .join(", ")
+    let clip = match &asset {
+        Some(a) => asset_clip(scene, a, &req.clip)?,
+        None => {
+            let known = || {
+                scene
+                    .clips
+                    .iter()
+                    .map(|c| c.name.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            };
+            if req.clip.is_empty() {
+                return Err(EngineError::invalid(
+                    "clip",
+                    format!(
+                        "is required without clip_asset_id (clips of scene '{}': {})",
+                        scene.id,
+                        known()
+                    ),
+                ));
+            }
+            scene
+                .clip(&req.clip)
+                .ok_or_else(|| {
+                    EngineError::invalid(
+                        "clip",
+                        format!(
+                            "unknown clip '{}' in scene '{}' (known: {})",
+                            req.clip,
+                            scene.id,
+                            known()
+                        ),
+                    )
+                })?
+                .clone()
+        }
     };
-    if req.clip.is_empty() {
-        return Err(EngineError::invalid(
-            "clip",
-            format!("is required (clips of scene '{}': {})", scene.id, known()),
-        ));
-    }
-    let clip = scene.clip(&req.clip).ok_or_else(|| {
-        EngineError::invalid(
-            "clip",
-            format!(
-                "unknown clip '{}' in scene '{}' (known: {})",
-                req.clip,
-                scene.id,
-                known()
-            ),
-        )
-    })?;
     let rate_hz = if req.frame_rate_hz == 0.0 {
-        native_rate_hz(clip)
+        native_rate_hz(&clip)
     } else if req.frame_rate_hz.is_finite()
         && req.frame_rate_hz > 0.0
         && req.frame_rate_hz as f64 <= MAX_CLIP_RATE_HZ
@@ -797,7 +956,7 @@ fn clip_plan(state: &State, req: &pb::WarpClipRequest) -> Result<ClipPlan> {
             "start_s",
             format!(
                 "must be before the end of clip '{}' ({duration} s), got {start_s} s",
-                req.clip
+                clip.name
             ),
         ));
     }
@@ -845,7 +1004,7 @@ fn clip_plan(state: &State, req: &pb::WarpClipRequest) -> Result<ClipPlan> {
     let changes = convert::scene_changes(req.scene_changes.as_ref(), "scene_changes")?;
     Ok(ClipPlan {
         prepared,
-        clip: req.clip.clone(),
+        clip,
         changes,
         camera,
         rate_hz,
@@ -882,14 +1041,12 @@ fn run_clip(plan: ClipPlan) -> Result<pb::WarpClipResponse> {
         start_s,
     } = plan;
     let scene = with_changes(prepared.scene, &changes)?;
-    let anim = scene
-        .clip(&clip)
-        .ok_or_else(|| EngineError::invalid("clip", format!("unknown clip '{clip}'")))?;
+    let anim = &clip;
     let camera = match camera {
         Some(c) => c,
         None => ClipCamera::Fixed(camera_or_default(&scene, None)?),
     };
-    let mut session = WarpSession::new(prepared.config)?;
+    let mut session = WarpSession::new(prepared.config).map_err(|e| rebase(e, "config.targets"))?;
     let queries: Vec<crate::eval::FeatureQuery> =
         session.config.targets.iter().map(|t| t.query).collect();
     let motion = queries
@@ -939,7 +1096,10 @@ fn run_clip(plan: ClipPlan) -> Result<pb::WarpClipResponse> {
             unwarped: r.unwarped.as_ref().map_or_else(Vec::new, |u| {
                 u.iter()
                     .enumerate()
-                    .map(|(k, &v)| value(k, v, 0, 0))
+                    .map(|(k, &v)| {
+                        let px = r.unwarped_pixels.as_ref().map_or(0, |p| p[k]);
+                        value(k, v, px, 0)
+                    })
                     .collect()
             }),
             warped: e
@@ -966,7 +1126,7 @@ fn run_clip(plan: ClipPlan) -> Result<pb::WarpClipResponse> {
     let skeleton = &scene.character.skeleton;
     let gltf = crate::export::clip_to_glb(
         skeleton,
-        &format!("{clip}_warped"),
+        &format!("{}_warped", clip.name),
         &key_times,
         &warped_poses,
     );

@@ -1,28 +1,24 @@
-//! The paper's case studies (Jovane et al. 2022) on the built-in scenes, through
-//! the engine's `WarpSession`. Every scenario measures the warped motion `r.warped`
-//! against the unwarped one m(t) with independent `evaluate` calls (not the
-//! controller's own s), prints both and the per-frame ω, and asserts the change with
-//! a stated margin. Every frame also checks that ω stays within the unit limits and
-//! that joints outside the active units are bit-for-bit those of m(t).
+//! The paper's case studies (Jovane et al. 2022) on the built-in scenes, through the
+//! engine's `WarpSession`, as defined in `viswarp_server::scenarios`. Every scenario
+//! measures the warped motion `r.warped` against the unwarped one m(t) with independent
+//! `evaluate` calls (not the controller's own s), prints both and the per-frame ω, and
+//! asserts the change with a stated margin. Every frame also checks that ω stays within
+//! the unit limits and that joints outside the active units are bit-for-bit those of
+//! m(t).
 //!
 //! Rasters are 64² or 96², at most 20 frames per scenario.
-use glam::{Quat, Vec3};
 use std::sync::OnceLock;
-use std::time::Instant;
-use viswarp_server::control::{
-    ControllerParams, Mode, SessionConfig, Target, TargetFeature, TargetKind, WarpSession,
+use viswarp_server::control::{ControllerParams, Mode, SessionConfig, TargetKind, WarpSession};
+use viswarp_server::features::FeatureKind::{Coverage, HExtension};
+use viswarp_server::rig::Transform;
+use viswarp_server::scenarios::{
+    self, arm, clip_poses, controller, drive, measure, units, FeatureDef, FrameView, Observer, Run,
+    Scenario, ScenarioRun, TargetDef, BOTH_ARMS_SPINE,
 };
-use viswarp_server::eval::{evaluate, FeatureQuery};
-use viswarp_server::features::FeatureKind;
-use viswarp_server::rig::{standard_unit, StandardUnit, Transform, WarpUnit};
 use viswarp_server::scene::library::AssetLibrary;
-use viswarp_server::scene::roles::Side;
+use viswarp_server::scene::roles::Side::Right;
 use viswarp_server::scene::Scene;
-use viswarp_server::trace::{Camera, PartMask};
-
-use FeatureKind::{CentroidX, Coverage, HExtension};
-use Side::{Left, Right};
-use StandardUnit::*;
+use viswarp_server::trace::Camera;
 
 fn scenes() -> &'static [Scene] {
     static SCENES: OnceLock<Vec<Scene>> = OnceLock::new();
@@ -30,115 +26,11 @@ fn scenes() -> &'static [Scene] {
 }
 
 fn scene(id: &str) -> &'static Scene {
-    scenes()
-        .iter()
-        .find(|s| s.id == id)
-        .unwrap_or_else(|| panic!("built-in scene {id}"))
+    scenarios::scene(scenes(), id).expect("built-in scene")
 }
 
-fn mask(scene: &Scene, parts: &[&str]) -> PartMask {
-    parts
-        .iter()
-        .map(|p| scene.part_id(p).unwrap_or_else(|| panic!("part {p}")))
-        .collect()
-}
-
-fn query(scene: &Scene, kind: FeatureKind, parts: &[&str]) -> FeatureQuery {
-    FeatureQuery {
-        kind,
-        mask: mask(scene, parts),
-    }
-}
-
-fn target(
-    scene: &Scene,
-    kind: FeatureKind,
-    parts: &[&str],
-    t: TargetKind,
-    w: f64,
-) -> TargetFeature {
-    TargetFeature {
-        query: query(scene, kind, parts),
-        target: Target::with_weight(t, w),
-    }
-}
-
-fn units(scene: &Scene, list: &[StandardUnit]) -> Vec<WarpUnit> {
-    let roles = scene.roles.as_ref().expect("humanoid roles");
-    list.iter()
-        .map(|&u| standard_unit(&scene.character.skeleton, roles, u).expect("standard unit"))
-        .collect()
-}
-
-const SPINE: [StandardUnit; 3] = [SpineBendForward, SpineBendSide, SpineRotate];
-const NECK: [StandardUnit; 3] = [NeckBendForward, NeckBendSide, NeckRotate];
-
-fn arm(side: Side) -> [StandardUnit; 5] {
-    [
-        ShoulderFlexion(side),
-        ShoulderAbduction(side),
-        ShoulderRotation(side),
-        ElbowFlexion(side),
-        ElbowTwist(side),
-    ]
-}
-
-/// The scene's default observer, its position turned by `yaw_deg` about the vertical
-/// through the character (the origin) and its distance to the target scaled by `dist`.
-fn observer(scene: &Scene, yaw_deg: f32, dist: f32, px: u32) -> Camera {
-    let c = &scene.default_camera;
-    let (p, t) = (Vec3::from(c.position), Vec3::from(c.target));
-    let p = Quat::from_rotation_y(yaw_deg.to_radians()) * p;
-    let p = t + (p - t) * dist;
-    Camera::look_at(p, t, Vec3::from(c.up), c.fov_y_deg, px, px)
-}
-
-/// m(t) of `clip` at each of `times`.
-fn clip_poses(
-    scene: &Scene,
-    clip: &str,
-    times: impl IntoIterator<Item = f32>,
-) -> Vec<Vec<Transform>> {
-    let c = scene.clip(clip).unwrap_or_else(|| panic!("clip {clip}"));
-    times
-        .into_iter()
-        .map(|t| {
-            let mut locals = scene.rest_pose();
-            c.sample(c.clip_time(t, true), &mut locals);
-            locals
-        })
-        .collect()
-}
-
-/// `n` clip times from `t0`, `dt` apart.
-fn times(t0: f32, dt: f32, n: usize) -> impl Iterator<Item = f32> {
-    (0..n).map(move |k| t0 + dt * k as f32)
-}
-
-fn params(ds_max: f64, h_rad: f64, max_step_rad: f64, iterations: u32) -> ControllerParams {
-    ControllerParams {
-        ds_max,
-        h_rad,
-        max_step_rad,
-        iterations_per_frame: iterations,
-        null_space_gain: 0.0,
-        ..ControllerParams::default()
-    }
-}
-
-fn session(
-    units: Vec<WarpUnit>,
-    targets: Vec<TargetFeature>,
-    params: ControllerParams,
-) -> WarpSession {
-    WarpSession::new(SessionConfig {
-        units,
-        targets,
-        params,
-        mode: Mode::Viswarp,
-        report_unwarped: true,
-    })
-    .expect("valid session")
+fn case(id: &str) -> Scenario {
+    scenarios::find(id).unwrap_or_else(|| panic!("scenario {id}"))
 }
 
 fn bits(t: &Transform) -> [u32; 10] {
@@ -155,82 +47,11 @@ fn bits(t: &Transform) -> [u32; 10] {
     b
 }
 
-/// What one run measured, per frame.
-struct Run {
-    /// ω after each frame.
-    omega: Vec<Vec<f64>>,
-    /// The measure queries on r.warped, per frame: (value, perceived pixels).
-    warped: Vec<Vec<(f64, u64)>>,
-    /// The measure queries on m(t), per frame.
-    unwarped: Vec<Vec<(f64, u64)>>,
-}
-
-impl Run {
-    fn frames(&self) -> usize {
-        self.omega.len()
-    }
-
-    /// Means of measure `i` over frames `from..` of the warped and of the unwarped motion.
-    fn mean(&self, i: usize, from: usize) -> (f64, f64) {
-        let n = (self.frames() - from) as f64;
-        let w = self.warped[from..].iter().map(|v| v[i].0).sum::<f64>() / n;
-        let u = self.unwarped[from..].iter().map(|v| v[i].0).sum::<f64>() / n;
-        (w, u)
-    }
-
-    /// The first frame from which warped − unwarped of measure `i` stays, on every
-    /// later frame, at least `fraction` of its mean over the frames `from..` (same sign);
-    /// the frame count when it never does. For the report only.
-    fn frames_to(&self, i: usize, from: usize, fraction: f64) -> usize {
-        let (w, u) = self.mean(i, from);
-        let goal = (w - u) * fraction;
-        let d: Vec<f64> = (0..self.frames())
-            .map(|f| self.warped[f][i].0 - self.unwarped[f][i].0)
-            .collect();
-        (0..d.len())
-            .find(|&f| d[f..].iter().all(|x| x / goal >= 1.0))
-            .unwrap_or(d.len())
-    }
-}
-
 fn norm(v: &[f64]) -> f64 {
     v.iter().map(|x| x * x).sum::<f64>().sqrt()
 }
 
-fn values(
-    scene: &Scene,
-    pose: &[Transform],
-    camera: &Camera,
-    q: &[FeatureQuery],
-) -> Vec<(f64, u64)> {
-    evaluate(scene, pose, camera, q, None)
-        .values
-        .iter()
-        .map(|v| (v.value, v.perceived_pixels))
-        .collect()
-}
-
-/// Runs one frame per pose; checks limits and untouched joints every frame; measures
-/// `measure` on the warped and unwarped poses; prints everything under `label`.
-fn drive(
-    label: &str,
-    scene: &Scene,
-    session: &mut WarpSession,
-    poses: &[Vec<Transform>],
-    camera: &Camera,
-    measure: &[(&str, FeatureQuery)],
-) -> Run {
-    let t0 = Instant::now();
-    let units = session.config.units.clone();
-    let joints = scene.character.skeleton.len();
-    let mut active = vec![false; joints];
-    for u in &units {
-        for d in &u.dofs {
-            active[d.joint] = true;
-        }
-    }
-    let queries: Vec<FeatureQuery> = measure.iter().map(|(_, q)| *q).collect();
-    let names: Vec<&str> = measure.iter().map(|(n, _)| *n).collect();
+fn print_header(label: &str, session: &WarpSession, camera: &Camera, names: &[&str]) {
     let p = &session.config.params;
     println!(
         "[{label}] {}² raster; ds_max {} h_rad {} max_step_rad {} iterations {} null_space_gain {}; units {:?}",
@@ -240,83 +61,100 @@ fn drive(
         p.max_step_rad,
         p.iterations_per_frame,
         p.null_space_gain,
-        units.iter().map(|u| u.name.as_str()).collect::<Vec<_>>()
+        session.config.units.iter().map(|u| u.name.as_str()).collect::<Vec<_>>()
     );
     println!("[{label}] per frame: {names:?} warped/unwarped | controller s | ω");
-    let mut run = Run {
-        omega: Vec::new(),
-        warped: Vec::new(),
-        unwarped: Vec::new(),
-    };
-    for (f, m) in poses.iter().enumerate() {
-        let r = session.frame(scene, m, camera).expect("frame");
-        assert_eq!(r.omega.len(), units.len());
-        for (k, (w, u)) in r.omega.iter().zip(&units).enumerate() {
-            assert!(w.is_finite(), "[{label}] frame {f}: ω[{k}] finite");
-            assert!(
-                *w >= u.min_rad as f64 && *w <= u.max_rad as f64,
-                "[{label}] frame {f}: ω[{k}] = {w} outside {} [{}, {}]",
-                u.name,
-                u.min_rad,
-                u.max_rad
-            );
-        }
-        assert_eq!(r.warped.len(), joints);
-        for j in (0..joints).filter(|&j| !active[j]) {
-            assert_eq!(
-                bits(&r.warped[j]),
-                bits(&m[j]),
-                "[{label}] frame {f}: joint {} is in no unit yet was changed",
-                scene.character.skeleton.names[j]
-            );
-        }
-        let w = values(scene, &r.warped, camera, &queries);
-        let u = values(scene, m, camera, &queries);
-        let pair = w
-            .iter()
-            .zip(&u)
-            .map(|(a, b)| format!("{:.5}/{:.5}", a.0, b.0))
-            .collect::<Vec<_>>()
-            .join(" ");
-        println!(
-            "[{label}] f{f:02} {pair} | s [{}] | ω [{}]",
-            r.s.iter()
-                .map(|v| format!("{v:.5}"))
-                .collect::<Vec<_>>()
-                .join(" "),
-            r.omega
-                .iter()
-                .map(|w| format!("{w:+.3}"))
-                .collect::<Vec<_>>()
-                .join(" ")
-        );
-        run.omega.push(r.omega);
-        run.warped.push(w);
-        run.unwarped.push(u);
-    }
-    println!(
-        "[{label}] {} frames in {:.2} s",
-        poses.len(),
-        t0.elapsed().as_secs_f64()
-    );
-    run
 }
 
-const BOTH_ARMS_SPINE: [StandardUnit; 13] = [
-    ShoulderFlexion(Right),
-    ShoulderAbduction(Right),
-    ShoulderRotation(Right),
-    ElbowFlexion(Right),
-    ElbowTwist(Right),
-    ShoulderFlexion(Left),
-    ShoulderAbduction(Left),
-    ShoulderRotation(Left),
-    ElbowFlexion(Left),
-    ElbowTwist(Left),
-    SpineBendForward,
-    SpineBendSide,
-    SpineRotate,
-];
+/// Checks one frame — ω finite and within the unit limits, joints in no unit untouched —
+/// and prints it.
+fn check_frame(label: &str, scene: &Scene, v: &FrameView) {
+    let (f, r, units) = (v.index, v.result, &v.session.config.units);
+    assert_eq!(r.omega.len(), units.len());
+    for (k, (w, u)) in r.omega.iter().zip(units).enumerate() {
+        assert!(w.is_finite(), "[{label}] frame {f}: ω[{k}] finite");
+        assert!(
+            *w >= u.min_rad as f64 && *w <= u.max_rad as f64,
+            "[{label}] frame {f}: ω[{k}] = {w} outside {} [{}, {}]",
+            u.name,
+            u.min_rad,
+            u.max_rad
+        );
+    }
+    let joints = scene.character.skeleton.len();
+    let mut active = vec![false; joints];
+    for d in units.iter().flat_map(|u| &u.dofs) {
+        active[d.joint] = true;
+    }
+    assert_eq!(r.warped.len(), joints);
+    for j in (0..joints).filter(|&j| !active[j]) {
+        assert_eq!(
+            bits(&r.warped[j]),
+            bits(&v.m[j]),
+            "[{label}] frame {f}: joint {} is in no unit yet was changed",
+            scene.character.skeleton.names[j]
+        );
+    }
+    let pair = v
+        .warped
+        .iter()
+        .zip(v.unwarped)
+        .map(|(a, b)| format!("{:.5}/{:.5}", a.value, b.value))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let list = |x: &[f64], fmt: fn(&f64) -> String| x.iter().map(fmt).collect::<Vec<_>>().join(" ");
+    println!(
+        "[{label}] f{f:02} {pair} | s [{}] | ω [{}]",
+        list(&r.s, |v| format!("{v:.5}")),
+        list(&r.omega, |w| format!("{w:+.3}"))
+    );
+}
+
+/// Plays a scenario with the viswarp controller, checking and printing every frame.
+fn play(id: &str) -> ScenarioRun {
+    let sc = case(id);
+    let label = sc.id;
+    let scene = scene(sc.scene);
+    let camera = sc.camera(scene, None).unwrap();
+    let names: Vec<&str> = sc.measures.iter().map(|m| m.label).collect();
+    print_header(
+        label,
+        &sc.session(scene, Mode::Viswarp).unwrap(),
+        &camera,
+        &names,
+    );
+    let r = sc
+        .run_with(scenes(), Mode::Viswarp, None, |v| {
+            check_frame(label, scene, v)
+        })
+        .expect("scenario runs");
+    println!(
+        "[{label}] {} frames in {:.2} s",
+        r.run.frames(),
+        r.run.seconds
+    );
+    r
+}
+
+/// [`drive`] with the per-frame checks, for sessions built here.
+fn drive_checked(
+    label: &str,
+    scene: &Scene,
+    session: &mut WarpSession,
+    poses: &[Vec<Transform>],
+    camera: &Camera,
+    measures: &[FeatureDef],
+) -> Run {
+    let q: Vec<_> = measures.iter().map(|m| m.query(scene).unwrap()).collect();
+    let names: Vec<&str> = measures.iter().map(|m| m.label).collect();
+    print_header(label, session, camera, &names);
+    let run = drive(scene, session, poses, camera, &q, |v| {
+        check_frame(label, scene, v)
+    })
+    .unwrap();
+    println!("[{label}] {} frames in {:.2} s", poses.len(), run.seconds);
+    run
+}
 
 // ---------------------------------------------------------------------------------
 // 1.1 Two-hand wave seen from the side, and from afar.
@@ -325,29 +163,13 @@ const BOTH_ARMS_SPINE: [StandardUnit; 13] = [
 /// away; Maximize their coverage with both arms and the spine.
 #[test]
 fn scenarios_1_1_wave_both_observer_to_the_side_coverage_rises() {
-    let label = "1.1 side";
-    let sc = scene("open_room");
-    let cam = observer(sc, 60.0, 1.0, 96);
-    let parts = ["head", "hand_l", "hand_r"];
-    let mut s = session(
-        units(sc, &BOTH_ARMS_SPINE),
-        vec![target(sc, Coverage, &parts, TargetKind::Maximize, 1.0)],
-        params(0.004, 0.04, 0.15, 2),
-    );
-    let poses = clip_poses(sc, "wave_both", times(0.0, 0.05, 20));
-    let front = observer(sc, 0.0, 1.0, 96);
-    let q = query(sc, Coverage, &parts);
-    let front_cov = poses
-        .iter()
-        .map(|m| values(sc, m, &front, &[q])[0].0)
-        .sum::<f64>()
-        / poses.len() as f64;
-    let run = drive(label, sc, &mut s, &poses, &cam, &[("cov(head+hands)", q)]);
-    let (w, u) = run.mean(0, 10);
+    let r = play("1.1-side");
+    let (w, u) = r.run.mean(0, 10);
+    let front = r.controlled().requested.unwrap();
     println!(
-        "[{label}] RESULT mean over frames 10..20: warped {w:.5} unwarped {u:.5} (×{:.2}); seen from the front {front_cov:.5}; ≥ half the mean gain from frame {}",
+        "[1.1-side] RESULT mean over frames 10..20: warped {w:.5} unwarped {u:.5} (×{:.2}); seen from the front {front:.5}; ≥ half the mean gain from frame {}",
         w / u,
-        run.frames_to(0, 10, 0.5)
+        r.run.frames_to(0, 10, 0.5)
     );
     // Margin: a 15% rise (the run gives about twice that).
     assert!(
@@ -360,41 +182,15 @@ fn scenarios_1_1_wave_both_observer_to_the_side_coverage_rises() {
 /// the unwarped horizontal extension of forearms + hands.
 #[test]
 fn scenarios_1_1_wave_both_far_observer_amplitude_grows() {
-    let label = "1.1 far";
-    let sc = scene("open_room");
-    let cam = observer(sc, 0.0, 2.0, 96);
-    let ext = ["forearm_l", "forearm_r", "hand_l", "hand_r"];
-    let mut s = session(
-        units(sc, &BOTH_ARMS_SPINE),
-        vec![target(
-            sc,
-            HExtension,
-            &ext,
-            TargetKind::FactorOfUnwarped(1.3),
-            1.0,
-        )],
-        params(0.02, 0.04, 0.15, 1),
-    );
-    let poses = clip_poses(sc, "wave_both", times(0.0, 0.05, 20));
-    let run = drive(
-        label,
-        sc,
-        &mut s,
-        &poses,
-        &cam,
-        &[
-            ("hext(hands)", query(sc, HExtension, &["hand_l", "hand_r"])),
-            ("hext(forearms+hands)", query(sc, HExtension, &ext)),
-        ],
-    );
-    let (w, u) = run.mean(0, 10);
-    let (we, ue) = run.mean(1, 10);
+    let r = play("1.1-far");
+    let (w, u) = r.run.mean(0, 10);
+    let (we, ue) = r.run.mean(1, 10);
     println!(
-        "[{label}] RESULT mean over frames 10..20: h_ext(hands) warped {w:.4} unwarped {u:.4} (×{:.3}); h_ext(forearms+hands) {we:.4} vs {ue:.4} (×{:.3} of the asked ×1.3: {:.0}% of the change closed); within 90% from frame {}",
+        "[1.1-far] RESULT mean over frames 10..20: h_ext(hands) warped {w:.4} unwarped {u:.4} (×{:.3}); h_ext(forearms+hands) {we:.4} vs {ue:.4} (×{:.3} of the asked ×1.3: {:.0}% of the change closed); within 90% from frame {}",
         w / u,
         we / ue,
-        (we / ue - 1.0) / 0.3 * 100.0,
-        run.frames_to(1, 10, 0.9)
+        r.controlled().closed.unwrap() * 100.0,
+        r.run.frames_to(1, 10, 0.9)
     );
     // Margins: the hands' span grows ≥ 10% (the run gives ~25%); the target feature
     // closes ≥ half of the asked 30%.
@@ -413,51 +209,25 @@ fn scenarios_1_1_wave_both_far_observer_amplitude_grows() {
 
 #[test]
 fn scenarios_1_2_show_tablet_to_the_side_observer() {
-    let label = "1.2 tablet";
-    let sc = scene("show_tablet");
-    // The observer on the character's right, the tablet's side.
-    let cam = observer(sc, -60.0, 1.0, 96);
-    let cov = ["tablet", "head"];
-    let us = units(sc, &[&arm(Right)[..], &[SpineRotate][..]].concat());
-    let mut s = session(
-        us,
-        vec![
-            target(sc, Coverage, &cov, TargetKind::Maximize, 1.0),
-            target(sc, CentroidX, &["tablet"], TargetKind::Absolute(0.5), 1.0),
-        ],
-        params(0.01, 0.04, 0.15, 1),
-    );
-    let poses = clip_poses(sc, "show_object", times(0.0, 0.1, 20));
-    let run = drive(
-        label,
-        sc,
-        &mut s,
-        &poses,
-        &cam,
-        &[
-            ("cov(tablet+head)", query(sc, Coverage, &cov)),
-            ("cx(tablet)", query(sc, CentroidX, &["tablet"])),
-            ("cov(tablet)", query(sc, Coverage, &["tablet"])),
-        ],
-    );
-    let (w, u) = run.mean(0, 10);
-    let (wt, ut) = run.mean(2, 10);
+    let r = play("1.2-tablet");
+    let (w, u) = r.run.mean(0, 10);
+    let (wt, ut) = r.run.mean(2, 10);
     // Off-centre distance, over frames where the tablet is seen at all (an empty mask
     // has no centroid).
-    let off = |v: &[Vec<(f64, u64)>]| {
+    let off = |v: &[Vec<scenarios::Measured>]| {
         let seen: Vec<f64> = v[10..]
             .iter()
-            .filter(|x| x[1].1 > 0)
-            .map(|x| (x[1].0 - 0.5).abs())
+            .filter(|x| x[1].pixels > 0)
+            .map(|x| (x[1].value - 0.5).abs())
             .collect();
         (
             seen.iter().sum::<f64>() / seen.len().max(1) as f64,
             seen.len(),
         )
     };
-    let ((ow, nw), (ou, nu)) = (off(&run.warped), off(&run.unwarped));
+    let ((ow, nw), (ou, nu)) = (off(&r.run.warped), off(&r.run.unwarped));
     println!(
-        "[{label}] RESULT mean over frames 10..20: cov(tablet+head) warped {w:.5} unwarped {u:.5} (×{:.2}); cov(tablet) {wt:.5} vs {ut:.5}; |cx − 0.5| warped {ow:.3} ({nw} frames seen) unwarped {ou:.3} ({nu} frames seen): {:.0}% of the way to the centre",
+        "[1.2-tablet] RESULT mean over frames 10..20: cov(tablet+head) warped {w:.5} unwarped {u:.5} (×{:.2}); cov(tablet) {wt:.5} vs {ut:.5}; |cx − 0.5| warped {ow:.3} ({nw} frames seen) unwarped {ou:.3} ({nu} frames seen): {:.0}% of the way to the centre",
         w / u,
         (1.0 - ow / ou) * 100.0
     );
@@ -479,64 +249,40 @@ fn scenarios_1_2_show_tablet_to_the_side_observer() {
 // ---------------------------------------------------------------------------------
 // 2.1 One-hand wave behind a pillar and behind a fence.
 
-/// The hand passes behind the occluder around t = 0.5 (the wave's inner extreme):
-/// frames at t = 0.40 … 0.59. The reference "fully visible" is the same pose in the
-/// open room (same camera, same lighting, no occluder).
-fn wave_behind(id: &str, px: u32, p: ControllerParams, closed: f64) {
-    let label = format!("2.1 {id}");
-    let sc = scene(id);
-    let cam = observer(sc, 0.0, 1.0, px);
-    let parts = ["hand_r", "head", "torso"];
-    let mut s = session(
-        units(sc, &arm(Right)),
-        vec![target(sc, Coverage, &parts, TargetKind::Maximize, 1.0)],
-        p,
-    );
-    let poses = clip_poses(sc, "wave_right", times(0.40, 0.01, 20));
+/// The requested change: what the occluder hides of the hand (head and torso cannot be
+/// helped by the right arm), i.e. the hand's coverage in the open room (same pose,
+/// camera and lighting) minus its unwarped coverage. The combined feature must rise by
+/// at least `closed` of it.
+fn wave_behind(id: &str, closed: f64) {
+    let r = play(id);
+    let sc = case(id);
+    let (w, u) = r.run.mean(0, 0);
+    let (wh, uh) = r.run.mean(1, 0);
+    let hand = r.controlled();
+    let free_hand = hand.requested.unwrap();
+    // The combined feature in the open room, for the report.
     let open = scene("open_room");
-    let q = [
-        query(sc, Coverage, &parts),
-        query(sc, Coverage, &["hand_r"]),
-    ];
-    let run = drive(
-        &label,
-        sc,
-        &mut s,
-        &poses,
-        &cam,
-        &[("cov(hand_r+head+torso)", q[0]), ("cov(hand_r)", q[1])],
-    );
-    let n = poses.len() as f64;
-    let free: Vec<f64> = (0..2)
-        .map(|i| {
-            poses
-                .iter()
-                .map(|m| values(open, m, &cam, &q)[i].0)
-                .sum::<f64>()
-                / n
-        })
-        .collect();
-    let (w, u) = run.mean(0, 0);
-    let (wh, uh) = run.mean(1, 0);
+    let q = [sc.measures[0].query(open).unwrap()];
+    let poses = sc.poses(scene(sc.scene)).unwrap();
+    let free_all = poses
+        .iter()
+        .map(|m| measure(open, m, &r.camera, &q)[0].value)
+        .sum::<f64>()
+        / poses.len() as f64;
     println!(
-        "[{label}] RESULT mean over all 20 frames: cov(hand_r+head+torso) warped {w:.5} unwarped {u:.5} (×{:.3}), open room {:.5}; cov(hand_r) warped {wh:.5} unwarped {uh:.5} open room {:.5}: {:.0}% of the hidden hand recovered",
+        "[{id}] RESULT mean over all 20 frames: cov(hand_r+head+torso) warped {w:.5} unwarped {u:.5} (×{:.3}), open room {free_all:.5}; cov(hand_r) warped {wh:.5} unwarped {uh:.5} open room {free_hand:.5}: {:.0}% of the hidden hand recovered",
         w / u,
-        free[0],
-        free[1],
-        (wh - uh) / (free[1] - uh) * 100.0
+        hand.closed.unwrap() * 100.0
     );
     println!(
-        "[{label}] RESULT hand_r: ≥ half of its mean gain on every frame from frame {}",
-        run.frames_to(1, 0, 0.5)
+        "[{id}] RESULT hand_r: ≥ half of its mean gain on every frame from frame {}",
+        r.run.frames_to(1, 0, 0.5)
     );
-    // The requested change: what the occluder hides of the hand (head and torso cannot
-    // be helped by the right arm). The combined feature must rise by at least
-    // `closed` of it.
-    let hidden = free[1] - uh;
+    let hidden = free_hand - uh;
     assert!(
         hidden > 0.0,
-        "the {id} hides part of the hand: {} vs {uh}",
-        free[1]
+        "the {} hides part of the hand: {free_hand} vs {uh}",
+        sc.scene
     );
     assert!(
         w - u >= closed * hidden,
@@ -548,68 +294,31 @@ fn wave_behind(id: &str, px: u32, p: ControllerParams, closed: f64) {
 #[test]
 fn scenarios_2_1_wave_right_behind_the_pillar() {
     // Margin: ≥ 50% of the hidden hand recovered (the run recovers all of it).
-    wave_behind("pillar", 96, params(0.004, 0.06, 0.15, 2), 0.5);
+    wave_behind("2.1-pillar", 0.5);
 }
 
 #[test]
 fn scenarios_2_1_wave_right_behind_the_fence() {
-    // Bars 1.3 px wide, 3.9 px apart at 96²: h = 0.15 rad moves the hand across a bar
-    // spacing, so the central difference sees the bars' average rather than one edge
-    // (h ≤ 0.06 gives no useful gradient and no gain). Margin: ≥ 30% of the hidden
-    // hand recovered (the run recovers ~80%).
-    wave_behind("fence", 96, params(0.002, 0.15, 0.15, 2), 0.3);
+    // Margin: ≥ 30% of the hidden hand recovered (the run recovers ~80%); see the
+    // scenario for why h = 0.15 rad.
+    wave_behind("2.1-fence", 0.3);
 }
 
 // ---------------------------------------------------------------------------------
 // 2.2 Crouching behind a desk.
 
-const UPPER: [&str; 8] = [
-    "head",
-    "torso",
-    "upper_arm_l",
-    "upper_arm_r",
-    "forearm_l",
-    "forearm_r",
-    "hand_l",
-    "hand_r",
-];
-
-fn crouch_units(sc: &Scene) -> Vec<WarpUnit> {
-    units(
-        sc,
-        &[&SPINE[..], &NECK[..], &arm(Right)[..], &arm(Left)[..]].concat(),
-    )
-}
-
-fn crouch_measures(sc: &Scene) -> [(&'static str, FeatureQuery); 3] {
-    [
-        ("cov(upper body)", query(sc, Coverage, &UPPER)),
-        ("cov(head)", query(sc, Coverage, &["head"])),
-        ("cov(torso)", query(sc, Coverage, &["torso"])),
-    ]
-}
-
 /// The clerk crouches behind the desks (frames around the lowest point t = 1.5) and
 /// should hide: Minimize the upper body's coverage.
 #[test]
 fn scenarios_2_2_crouch_hides_the_upper_body() {
-    let label = "2.2 hide";
-    let sc = scene("office");
-    let cam = observer(sc, 0.0, 1.0, 96);
-    let mut s = session(
-        crouch_units(sc),
-        vec![target(sc, Coverage, &UPPER, TargetKind::Minimize, 1.0)],
-        params(0.01, 0.04, 0.15, 1),
-    );
-    let poses = clip_poses(sc, "crouch", times(1.3, 0.02, 20));
-    let run = drive(label, sc, &mut s, &poses, &cam, &crouch_measures(sc));
-    let (w, u) = run.mean(0, 10);
-    let (wh, uh) = run.mean(1, 10);
+    let r = play("2.2-hide");
+    let (w, u) = r.run.mean(0, 10);
+    let (wh, uh) = r.run.mean(1, 10);
     println!(
-        "[{label}] RESULT mean over frames 10..20: cov(upper body) warped {w:.5} unwarped {u:.5} (×{:.3}); head alone {wh:.5} vs {uh:.5} (×{:.3}); ≥ 90% of the mean drop on every frame from frame {}",
+        "[2.2-hide] RESULT mean over frames 10..20: cov(upper body) warped {w:.5} unwarped {u:.5} (×{:.3}); head alone {wh:.5} vs {uh:.5} (×{:.3}); ≥ 90% of the mean drop on every frame from frame {}",
         w / u,
         wh / uh,
-        run.frames_to(0, 10, 0.9)
+        r.run.frames_to(0, 10, 0.9)
     );
     // Margin: at least a 30% drop (the run halves it).
     assert!(
@@ -622,31 +331,11 @@ fn scenarios_2_2_crouch_hides_the_upper_body() {
 /// head DeltaFromUnwarped(0) with weight 4, the rest of the upper body Minimize.
 #[test]
 fn scenarios_2_2_crouch_hides_the_body_but_not_the_head() {
-    let label = "2.2 peek";
-    let sc = scene("office");
-    let cam = observer(sc, 0.0, 1.0, 96);
-    let mut s = session(
-        crouch_units(sc),
-        vec![
-            target(
-                sc,
-                Coverage,
-                &["head"],
-                TargetKind::DeltaFromUnwarped(0.0),
-                4.0,
-            ),
-            target(sc, Coverage, &UPPER[1..], TargetKind::Minimize, 1.0),
-        ],
-        // h = 0.08: the head is ~25 px at 96², smaller steps rarely cross a pixel edge;
-        // a gentler ds_max leaves the head row room to pull back.
-        params(0.005, 0.08, 0.15, 2),
-    );
-    let poses = clip_poses(sc, "crouch", times(1.3, 0.02, 20));
-    let run = drive(label, sc, &mut s, &poses, &cam, &crouch_measures(sc));
-    let (wh, uh) = run.mean(1, 10);
-    let (wt, ut) = run.mean(2, 10);
+    let r = play("2.2-peek");
+    let (wh, uh) = r.run.mean(1, 10);
+    let (wt, ut) = r.run.mean(2, 10);
     println!(
-        "[{label}] RESULT mean over frames 10..20: cov(head) warped {wh:.5} unwarped {uh:.5} (×{:.3}); cov(torso) warped {wt:.5} unwarped {ut:.5} (×{:.3})",
+        "[2.2-peek] RESULT mean over frames 10..20: cov(head) warped {wh:.5} unwarped {uh:.5} (×{:.3}); cov(torso) warped {wt:.5} unwarped {ut:.5} (×{:.3})",
         wh / uh,
         wt / ut
     );
@@ -659,36 +348,20 @@ fn scenarios_2_2_crouch_hides_the_body_but_not_the_head() {
 // ---------------------------------------------------------------------------------
 // 3 Conversational gestures, extravert and introvert.
 
-fn talk(kind: TargetKind, label: &str) -> (f64, f64) {
-    let sc = scene("open_room");
-    let cam = observer(sc, 0.0, 1.0, 96);
-    let ext = ["forearm_l", "forearm_r", "hand_l", "hand_r"];
-    let mut s = session(
-        units(sc, &BOTH_ARMS_SPINE),
-        vec![target(sc, HExtension, &ext, kind, 1.0)],
-        params(0.02, 0.04, 0.15, 1),
-    );
-    let poses = clip_poses(sc, "talk", times(0.0, 0.1, 20));
-    let run = drive(
-        label,
-        sc,
-        &mut s,
-        &poses,
-        &cam,
-        &[("hext(forearms+hands)", query(sc, HExtension, &ext))],
-    );
-    let (w, u) = run.mean(0, 10);
+fn talk(id: &str) -> (f64, f64) {
+    let r = play(id);
+    let (w, u) = r.run.mean(0, 10);
     println!(
-        "[{label}] RESULT mean over frames 10..20: h_ext(forearms+hands) warped {w:.4} unwarped {u:.4} (×{:.3}); ≥ 90% of the mean change from frame {}",
+        "[{id}] RESULT mean over frames 10..20: h_ext(forearms+hands) warped {w:.4} unwarped {u:.4} (×{:.3}); ≥ 90% of the mean change from frame {}",
         w / u,
-        run.frames_to(0, 10, 0.9)
+        r.run.frames_to(0, 10, 0.9)
     );
     (w, u)
 }
 
 #[test]
 fn scenarios_3_talk_extravert() {
-    let (w, u) = talk(TargetKind::Maximize, "3 extravert");
+    let (w, u) = talk("3-extravert");
     // Margin: ≥ 15% wider (the run gives ~50%).
     assert!(
         w > u * 1.15,
@@ -698,7 +371,7 @@ fn scenarios_3_talk_extravert() {
 
 #[test]
 fn scenarios_3_talk_introvert() {
-    let (w, u) = talk(TargetKind::Minimize, "3 introvert");
+    let (w, u) = talk("3-introvert");
     // Margin: ≥ 15% narrower (the run gives ~40%).
     assert!(
         w < u * 0.85,
@@ -706,48 +379,139 @@ fn scenarios_3_talk_introvert() {
     );
 }
 
+/// The list is the paper's nine case studies, each well formed: the summary frames lie
+/// in the run, reports name measures, and every definition resolves on its scene.
+#[test]
+fn scenarios_are_the_nine_case_studies_and_resolve() {
+    let all = scenarios::all();
+    let ids: Vec<&str> = all.iter().map(|s| s.id).collect();
+    assert_eq!(
+        ids,
+        [
+            "1.1-side",
+            "1.1-far",
+            "1.2-tablet",
+            "2.1-pillar",
+            "2.1-fence",
+            "2.2-hide",
+            "2.2-peek",
+            "3-extravert",
+            "3-introvert"
+        ]
+    );
+    for s in &all {
+        let sc = scene(s.scene);
+        assert!(s.summary_from < s.frames && s.frames <= 20, "{}", s.id);
+        assert!(!s.reports.is_empty(), "{}", s.id);
+        assert!(
+            s.reports.iter().all(|r| r.measure < s.measures.len()),
+            "{}",
+            s.id
+        );
+        assert_eq!(s.poses(sc).unwrap().len(), s.frames);
+        assert_eq!(s.queries(sc).unwrap().len(), s.measures.len());
+        let session = s.session(sc, Mode::Viswarp).unwrap();
+        assert_eq!(session.config.units.len(), s.units.len());
+        assert_eq!(session.config.targets.len(), s.targets.len());
+    }
+}
+
+/// The three modes measure the same m(t) the same way: the unwarped run's warped
+/// features are its unwarped ones, SF_adaptation turns only the root, and the summary
+/// arithmetic follows its definition.
+#[test]
+fn scenarios_run_in_every_mode_on_a_small_raster() {
+    let s = case("1.1-side");
+    let none = s.run(scenes(), Mode::None, Some(32)).unwrap();
+    let sf = s.run(scenes(), Mode::SfAdaptation, Some(32)).unwrap();
+    assert_eq!(none.camera.width, 32);
+    for f in 0..s.frames {
+        assert_eq!(none.run.warped[f], none.run.unwarped[f], "frame {f}");
+        assert!(none.run.omega[f].iter().all(|&w| w == 0.0));
+        assert_eq!(sf.run.unwarped[f], none.run.unwarped[f], "frame {f}");
+        assert_eq!(sf.run.omega[f].len(), 1, "SF: one yaw");
+    }
+    let c = none.controlled();
+    assert_eq!((c.warped, c.change), (c.unwarped, Some(0.0)));
+    assert_eq!(c.closed, Some(0.0));
+    assert_eq!(c.holds_from, None);
+    // The observer is 60° to the side: SF turns the root toward it by ≤ 0.15 rad a frame.
+    let yaw = sf.run.omega[s.frames - 1][0];
+    assert!((yaw - 60f64.to_radians()).abs() < 0.05, "SF yaw {yaw}");
+    assert!((sf.run.omega[0][0] - 0.15).abs() < 1e-9);
+    let c = sf.controlled();
+    let g = c.requested.unwrap();
+    assert!(
+        (c.closed.unwrap() - (c.warped - c.unwarped) / (g - c.unwarped)).abs() < 1e-12,
+        "{c:?}"
+    );
+    println!(
+        "1.1-side at 32²: unwarped {:?}\nSF {c:?}",
+        none.controlled()
+    );
+}
+
 // ---------------------------------------------------------------------------------
 // Targets equal to the unwarped values, and the return to the original motion.
 
-fn pillar_measure(sc: &Scene) -> [(&'static str, FeatureQuery); 1] {
-    [(
-        "cov(hand_r+head+torso)",
-        query(sc, Coverage, &["hand_r", "head", "torso"]),
-    )]
+const PILLAR_MEASURE: [FeatureDef; 1] = [FeatureDef::new(
+    "cov(hand_r+head+torso)",
+    Coverage,
+    &["hand_r", "head", "torso"],
+)];
+
+fn front(sc: &Scene, px: u32) -> Camera {
+    Observer::FRONT.camera(sc, px).unwrap()
+}
+
+fn session(
+    sc: &Scene,
+    targets: &[TargetDef],
+    params: ControllerParams,
+    arm_only: bool,
+) -> WarpSession {
+    let list = if arm_only {
+        arm(Right).to_vec()
+    } else {
+        BOTH_ARMS_SPINE.to_vec()
+    };
+    WarpSession::new(SessionConfig {
+        units: units(sc, &list).unwrap(),
+        targets: targets.iter().map(|t| t.resolve(sc).unwrap()).collect(),
+        params,
+        mode: Mode::Viswarp,
+        report_unwarped: true,
+    })
+    .expect("valid session")
+}
+
+fn times(t0: f32, dt: f32, n: usize) -> Vec<f32> {
+    (0..n).map(|k| t0 + dt * k as f32).collect()
 }
 
 /// DeltaFromUnwarped(0) on every target: e = 0 at ω = 0, so ω stays exactly 0 and
 /// the warped pose is m(t) bit for bit, along the clip.
 #[test]
 fn scenarios_targets_equal_to_unwarped_leave_the_motion_untouched() {
-    let label = "zero";
     let sc = scene("pillar");
-    let cam = observer(sc, 0.0, 1.0, 64);
     let mut s = session(
-        units(sc, &BOTH_ARMS_SPINE),
-        vec![
-            target(
-                sc,
-                Coverage,
-                &["hand_r", "head", "torso"],
-                TargetKind::DeltaFromUnwarped(0.0),
-                1.0,
-            ),
-            target(
-                sc,
-                HExtension,
-                &["hand_l", "hand_r"],
+        sc,
+        &[
+            TargetDef::new(PILLAR_MEASURE[0], TargetKind::DeltaFromUnwarped(0.0), 1.0),
+            TargetDef::new(
+                FeatureDef::new("hext(hands)", HExtension, &["hand_l", "hand_r"]),
                 TargetKind::FactorOfUnwarped(1.0),
                 1.0,
             ),
         ],
         ControllerParams {
             null_space_gain: 0.2,
-            ..params(0.004, 0.04, 0.15, 2)
+            ..controller(0.004, 0.04, 0.15, 2)
         },
+        false,
     );
-    let poses = clip_poses(sc, "wave_right", times(0.3, 0.03, 12));
-    let run = drive(label, sc, &mut s, &poses, &cam, &pillar_measure(sc));
+    let poses = clip_poses(sc, "wave_right", &times(0.3, 0.03, 12)).unwrap();
+    let run = drive_checked("zero", sc, &mut s, &poses, &front(sc, 64), &PILLAR_MEASURE);
     for (f, o) in run.omega.iter().enumerate() {
         assert!(o.iter().all(|&w| w == 0.0), "frame {f}: ω = {o:?}");
         assert_eq!(
@@ -764,51 +528,50 @@ fn scenarios_targets_equal_to_unwarped_leave_the_motion_untouched() {
 fn scenarios_release_returns_to_the_original_motion() {
     let label = "release";
     let sc = scene("pillar");
-    let cam = observer(sc, 0.0, 1.0, 96);
-    let parts = ["hand_r", "head", "torso"];
-    let pose = clip_poses(sc, "wave_right", [0.5]);
+    let cam = front(sc, 96);
+    let pose = clip_poses(sc, "wave_right", &[0.5]).unwrap();
     let mut first = session(
-        units(sc, &arm(Right)),
-        vec![target(sc, Coverage, &parts, TargetKind::Maximize, 1.0)],
-        params(0.004, 0.06, 0.15, 2),
+        sc,
+        &[TargetDef::new(PILLAR_MEASURE[0], TargetKind::Maximize, 1.0)],
+        controller(0.004, 0.06, 0.15, 2),
+        true,
     );
-    let hold = drive(
+    let hold = drive_checked(
         "release: hold",
         sc,
         &mut first,
         &vec![pose[0].clone(); 10],
         &cam,
-        &pillar_measure(sc),
+        &PILLAR_MEASURE,
     );
     let start = norm(&first.omega);
     let mut second = session(
-        units(sc, &arm(Right)),
-        vec![target(
-            sc,
-            Coverage,
-            &parts,
+        sc,
+        &[TargetDef::new(
+            PILLAR_MEASURE[0],
             TargetKind::DeltaFromUnwarped(0.0),
             1.0,
         )],
         ControllerParams {
             null_space_gain: 0.3,
-            ..params(0.004, 0.06, 0.15, 1)
+            ..controller(0.004, 0.06, 0.15, 1)
         },
+        true,
     );
     second.omega = first.omega.clone();
-    let back = drive(
+    let back = drive_checked(
         label,
         sc,
         &mut second,
         &vec![pose[0].clone(); 16],
         &cam,
-        &pillar_measure(sc),
+        &PILLAR_MEASURE,
     );
     let norms: Vec<f64> = (0..back.frames()).map(|f| norm(&back.omega[f])).collect();
     println!(
         "[{label}] RESULT |ω| held {start:.3} (coverage {:.5} vs unwarped {:.5}), after release per frame {:?}",
-        hold.warped[9][0].0,
-        hold.unwarped[9][0].0,
+        hold.warped[9][0].value,
+        hold.unwarped[9][0].value,
         norms.iter().map(|n| (n * 1e3).round() / 1e3).collect::<Vec<_>>()
     );
     assert!(
@@ -816,7 +579,7 @@ fn scenarios_release_returns_to_the_original_motion() {
         "the Maximize session warped the arm: |ω| = {start}"
     );
     assert!(
-        hold.warped[9][0].0 > hold.unwarped[9][0].0,
+        hold.warped[9][0].value > hold.unwarped[9][0].value,
         "and raised the coverage"
     );
     // Margin: |ω| falls below 10% of the held value within 16 frames (the run reaches
@@ -825,9 +588,59 @@ fn scenarios_release_returns_to_the_original_motion() {
     assert!(last < 0.1 * start, "|ω| decays toward 0: {last} vs {start}");
     assert!(norms[15] <= norms[5], "and keeps decaying");
     let px = 1.0 / (96.0 * 96.0);
-    let (w, u) = (back.warped[15][0].0, back.unwarped[15][0].0);
+    let (w, u) = (back.warped[15][0].value, back.unwarped[15][0].value);
     assert!(
         (w - u).abs() <= px + 1e-12,
         "back to the unwarped coverage: {w} vs {u}"
     );
+}
+
+/// `WarpSession::set_targets` mid-run: the extravert talk (10 frames) turns introvert
+/// for 20 more frames, from the ω it reached. The warped extension first rises above
+/// the unwarped one, then falls below it; bad target lists are refused and leave the
+/// session as it was.
+#[test]
+fn scenarios_3_talk_turns_introvert_mid_run_with_set_targets() {
+    let ext = case("3-extravert");
+    let sc = scene(ext.scene);
+    let camera = ext.camera(sc, None).unwrap();
+    let q = ext.queries(sc).unwrap();
+    let mut s = ext.session(sc, Mode::Viswarp).unwrap();
+    let introvert = case("3-introvert").targets[0].resolve(sc).unwrap();
+    let first = clip_poses(sc, ext.clip, &times(0.0, 0.1, 10)).unwrap();
+    let run = drive(sc, &mut s, &first, &camera, &q, |v| {
+        check_frame("switch", sc, v)
+    })
+    .unwrap();
+    let before = s.config.targets.clone();
+    for bad in [
+        Vec::new(),
+        vec![
+            TargetDef::new(ext.targets[0].feature, TargetKind::Absolute(1.5), 1.0)
+                .resolve(sc)
+                .unwrap(),
+        ],
+    ] {
+        let e = s.set_targets(bad).unwrap_err().to_string();
+        assert!(e.starts_with("targets"), "{e}");
+        assert_eq!(s.config.targets.len(), before.len());
+        assert_eq!(s.config.targets[0].target, before[0].target);
+    }
+    s.set_targets(vec![introvert]).unwrap();
+    let second = clip_poses(sc, ext.clip, &times(1.0, 0.1, 20)).unwrap();
+    let after = drive(sc, &mut s, &second, &camera, &q, |v| {
+        check_frame("switch", sc, v)
+    })
+    .unwrap();
+    let (w1, u1) = run.mean(0, 5);
+    let (w2, u2) = after.mean(0, 10);
+    println!(
+        "[switch] RESULT h_ext(forearms+hands) Maximize frames 5..10: warped {w1:.4} unwarped {u1:.4} (×{:.3}); then Minimize, its frames 10..20: warped {w2:.4} unwarped {u2:.4} (×{:.3})",
+        w1 / u1,
+        w2 / u2
+    );
+    // Margins: ≥ 10% above, then ≥ 10% below the unwarped extension (the run gives
+    // ×1.20, then ×0.74).
+    assert!(w1 > u1 * 1.1, "extravert first: {w1} vs {u1}");
+    assert!(w2 < u2 * 0.9, "then introvert: {w2} vs {u2}");
 }
