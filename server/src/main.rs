@@ -1,9 +1,22 @@
 //! `viswarp-server`: serves the viswarp gRPC API on its built-in assets.
+//!
+//! Prints `metrics on ADDR` (with `--metrics-listen`) and then `listening on ADDR` on
+//! stdout; logs go to stderr, as text or one JSON object per line.
 use anyhow::Context;
-use clap::Parser;
+use clap::{Parser, ValueEnum};
 use std::net::SocketAddr;
+use std::time::Duration;
 use tracing_subscriber::EnvFilter;
-use viswarp_server::{serve, ServerConfig};
+use viswarp_server::service::serve_with_metrics;
+use viswarp_server::ServerConfig;
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+enum LogFormat {
+    /// Human-readable lines.
+    Text,
+    /// One JSON object per line (fields, the RPC span with method, peer, status, latency).
+    Json,
+}
 
 #[derive(Parser, Debug)]
 #[command(
@@ -22,21 +35,67 @@ struct Args {
     /// Log filter (tracing EnvFilter syntax), e.g. `info` or `viswarp_server=debug`.
     #[arg(long, env = "VISWARP_LOG", default_value = "info")]
     log: String,
+    /// Log line format.
+    #[arg(long, env = "VISWARP_LOG_FORMAT", value_enum, default_value_t = LogFormat::Text)]
+    log_format: LogFormat,
+    /// Serve Prometheus metrics on `GET http://ADDR/metrics` (port 0: ephemeral, printed
+    /// as `metrics on ADDR`). Off when unset.
+    #[arg(long, env = "VISWARP_METRICS_LISTEN")]
+    metrics_listen: Option<SocketAddr>,
+    /// Also accept gRPC-Web (HTTP/1.1, CORS open to any origin) for browser and Unity
+    /// WebGL clients.
+    #[arg(long, env = "VISWARP_GRPC_WEB")]
+    grpc_web: bool,
+    /// On SIGTERM / Ctrl-C, how long open streams may drain before they end with
+    /// UNAVAILABLE and the process exits, milliseconds.
+    #[arg(long, default_value_t = 3000)]
+    shutdown_grace_ms: u64,
 }
 
-#[tokio::main]
-async fn main() -> anyhow::Result<()> {
+fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    tracing_subscriber::fmt()
-        .with_env_filter(EnvFilter::try_new(&args.log).context("--log")?)
-        .with_writer(std::io::stderr)
-        .init();
+    let filter = EnvFilter::try_new(&args.log).context("--log")?;
+    let logs = tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr);
+    match args.log_format {
+        LogFormat::Text => logs.init(),
+        LogFormat::Json => logs
+            .json()
+            .with_current_span(true)
+            .with_span_list(false)
+            .init(),
+    }
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    let result = runtime.block_on(run(args));
+    // An evaluation cut off by the grace period may still be running on a blocking
+    // thread; its result has nowhere to go, so do not wait for it.
+    runtime.shutdown_timeout(Duration::from_millis(100));
+    result
+}
+
+async fn run(args: Args) -> anyhow::Result<()> {
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .with_context(|| format!("binding {}", args.listen))?;
     let addr = listener.local_addr()?;
+    let metrics = match args.metrics_listen {
+        Some(a) => {
+            let l = tokio::net::TcpListener::bind(a)
+                .await
+                .with_context(|| format!("binding --metrics-listen {a}"))?;
+            // Before `listening on`, so whoever waits for that line knows both ports.
+            println!("metrics on {}", l.local_addr()?);
+            Some(l)
+        }
+        None => None,
+    };
     let config = ServerConfig {
         max_concurrent_evaluations: args.max_concurrent_evaluations.max(1),
+        shutdown_grace: Duration::from_millis(args.shutdown_grace_ms),
+        grpc_web: args.grpc_web,
     };
     let shutdown = async {
         let ctrl_c = tokio::signal::ctrl_c();
@@ -50,10 +109,9 @@ async fn main() -> anyhow::Result<()> {
         #[cfg(not(unix))]
         let _ = ctrl_c.await;
     };
-    serve(listener, shutdown, config, move || {
+    serve_with_metrics(listener, metrics, shutdown, config, move || {
         // Printed on stdout so scripts and tests can read the bound port.
         println!("listening on {addr}");
     })
-    .await?;
-    Ok(())
+    .await
 }

@@ -20,6 +20,8 @@ pub struct ServerProcess {
     child: Child,
     /// `127.0.0.1:PORT`.
     pub addr: String,
+    /// The `--metrics-listen` address the server printed (`metrics on ADDR`), if any.
+    pub metrics_addr: Option<String>,
 }
 
 /// The server binary, built (or found up to date) once per test process so a test
@@ -103,9 +105,16 @@ fn is_fresh(bin: &std::path::Path) -> bool {
 impl ServerProcess {
     /// Starts the server on `127.0.0.1:0` and waits for its `listening on ADDR` line.
     pub fn start() -> anyhow::Result<ServerProcess> {
+        ServerProcess::start_with(&[])
+    }
+
+    /// [`ServerProcess::start`] with extra command-line arguments, e.g.
+    /// `["--metrics-listen", "127.0.0.1:0", "--grpc-web"]`.
+    pub fn start_with(extra: &[&str]) -> anyhow::Result<ServerProcess> {
         let bin = server_binary()?;
         let mut child = Command::new(&bin)
             .args(["--listen", "127.0.0.1:0", "--log", "warn"])
+            .args(extra)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
@@ -114,14 +123,23 @@ impl ServerProcess {
         let stdout = child.stdout.take().context("server stdout")?;
         let (tx, rx) = mpsc::channel();
         std::thread::spawn(move || {
+            // `metrics on` comes before `listening on`, so it has been seen when that arrives.
+            let mut metrics = None;
             for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if let Some(addr) = line.strip_prefix("metrics on ") {
+                    metrics = Some(addr.trim().to_owned());
+                }
                 if let Some(addr) = line.strip_prefix("listening on ") {
-                    let _ = tx.send(addr.trim().to_owned());
+                    let _ = tx.send((addr.trim().to_owned(), metrics.clone()));
                 }
             }
         });
         match rx.recv_timeout(START_TIMEOUT) {
-            Ok(addr) => Ok(ServerProcess { child, addr }),
+            Ok((addr, metrics_addr)) => Ok(ServerProcess {
+                child,
+                addr,
+                metrics_addr,
+            }),
             Err(_) => {
                 let _ = child.kill();
                 let status = child.wait().ok();
@@ -129,6 +147,36 @@ impl ServerProcess {
                     "server did not report its address within {START_TIMEOUT:?} (exit: {status:?})"
                 )
             }
+        }
+    }
+
+    /// The server's process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
+    }
+
+    /// Sends SIGTERM (graceful shutdown), as an orchestrator stopping the server would.
+    #[cfg(unix)]
+    pub fn terminate(&self) -> anyhow::Result<()> {
+        let pid = libc::pid_t::try_from(self.child.id()).context("pid out of range")?;
+        // SAFETY: kill(2) on our own child's pid; no memory is involved.
+        if unsafe { libc::kill(pid, libc::SIGTERM) } != 0 {
+            bail!("kill -TERM {pid}: {}", std::io::Error::last_os_error());
+        }
+        Ok(())
+    }
+
+    /// Waits up to `timeout` for the process to exit; `None` if it is still running.
+    pub fn wait_exit(&mut self, timeout: Duration) -> Option<std::process::ExitStatus> {
+        let t0 = std::time::Instant::now();
+        loop {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return Some(status);
+            }
+            if t0.elapsed() >= timeout {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(10));
         }
     }
 
@@ -158,6 +206,43 @@ pub fn shared_data(rel: &str) -> Option<Vec<u8>> {
         Err(e) => {
             println!("skipping: {path}: {e}");
             None
+        }
+    }
+}
+
+impl ServerProcess {
+    /// Starts the server listening on `addr` (e.g. the `addr` of a server that was
+    /// just stopped, to test clients reconnecting to the same port) and waits for its
+    /// `listening on ADDR` line. Fails at once if the server exits (port taken).
+    pub fn start_on(addr: &str) -> anyhow::Result<ServerProcess> {
+        let bin = server_binary()?;
+        let mut child = Command::new(&bin)
+            .args(["--listen", addr, "--log", "warn"])
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::inherit())
+            .spawn()
+            .with_context(|| format!("spawning {}", bin.display()))?;
+        let stdout = child.stdout.take().context("server stdout")?;
+        let (tx, rx) = mpsc::channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if let Some(a) = line.strip_prefix("listening on ") {
+                    let _ = tx.send(a.trim().to_owned());
+                }
+            }
+        });
+        match rx.recv_timeout(START_TIMEOUT) {
+            Ok(addr) => Ok(ServerProcess {
+                child,
+                addr,
+                metrics_addr: None,
+            }),
+            Err(_) => {
+                let _ = child.kill();
+                let status = child.wait().ok();
+                bail!("server on {addr} did not start (exit: {status:?})")
+            }
         }
     }
 }

@@ -1,13 +1,17 @@
 //! The gRPC service: tonic servers for every `viswarp.v1` service, health and
 //! reflection, and [`serve`], which runs them on a listener until shutdown.
 //!
-//! Enters: requests. Leaves: responses, or statuses mapped once from
-//! [`crate::error::EngineError`] (see `status.rs`).
+//! Enters: requests (HTTP/2 gRPC; with [`ServerConfig::grpc_web`] also gRPC-Web over
+//! HTTP/1.1). Leaves: responses, or statuses mapped once from
+//! [`crate::error::EngineError`] (see `status.rs`); Prometheus metrics on an optional
+//! second listener ([`metrics`]); one tracing span per RPC ([`rpc_layer`]).
 
 mod assets;
 mod convert;
 mod info;
+pub mod metrics;
 mod perception;
+pub mod rpc_layer;
 mod scenes;
 mod state;
 mod status;
@@ -29,19 +33,31 @@ use viswarp_proto::v1::{
 /// Raster of the default observer camera when a request leaves `camera` unset.
 pub const DEFAULT_RASTER: u32 = 128;
 
-/// How long open streams may drain after shutdown begins.
+/// Default of [`ServerConfig::shutdown_grace`].
 pub const SHUTDOWN_GRACE: Duration = Duration::from_secs(3);
+
+/// After the grace period, how long the UNAVAILABLE trailers of the streams cut off get
+/// to reach their clients before [`serve`] returns anyway.
+const CUT_OFF_FLUSH: Duration = Duration::from_millis(500);
 
 #[derive(Clone, Debug)]
 pub struct ServerConfig {
     /// Evaluations allowed to run at once; further requests wait for a permit.
     pub max_concurrent_evaluations: usize,
+    /// How long open streams may drain after shutdown begins; then they end with
+    /// UNAVAILABLE and [`serve`] returns.
+    pub shutdown_grace: Duration,
+    /// Also accept gRPC-Web (HTTP/1.1 and HTTP/2, `application/grpc-web*`), with CORS
+    /// open to any origin, for browser and Unity WebGL clients.
+    pub grpc_web: bool,
 }
 
 impl Default for ServerConfig {
     fn default() -> Self {
         ServerConfig {
             max_concurrent_evaluations: 4,
+            shutdown_grace: SHUTDOWN_GRACE,
+            grpc_web: false,
         }
     }
 }
@@ -64,21 +80,54 @@ async fn set_health(
     }
 }
 
-/// Serves every service on `listener` until `shutdown` resolves, then lets open
-/// requests drain for at most [`SHUTDOWN_GRACE`]. `ready` runs once the built-in
-/// scenes are loaded and the server accepts connections.
+/// CORS for gRPC-Web: any origin (the API has no cookies or credentials), the request's
+/// headers mirrored so clients may send their own metadata, and the gRPC status headers
+/// exposed to scripts.
+fn grpc_web_cors() -> tower_http::cors::CorsLayer {
+    use http::header::HeaderName;
+    use tower_http::cors::{AllowHeaders, AllowOrigin, CorsLayer};
+    CorsLayer::new()
+        .allow_origin(AllowOrigin::any())
+        .allow_methods([http::Method::POST, http::Method::OPTIONS])
+        .allow_headers(AllowHeaders::mirror_request())
+        .expose_headers([
+            HeaderName::from_static("grpc-status"),
+            HeaderName::from_static("grpc-message"),
+            HeaderName::from_static("grpc-status-details-bin"),
+        ])
+        .max_age(Duration::from_secs(24 * 3600))
+}
+
+/// Serves every service on `listener` until `shutdown` resolves, then drains (see
+/// [`serve_with_metrics`]). `ready` runs once the built-in scenes are loaded and the
+/// server accepts connections.
 pub async fn serve(
     listener: TcpListener,
     shutdown: impl Future<Output = ()> + Send + 'static,
     config: ServerConfig,
     ready: impl FnOnce(),
 ) -> anyhow::Result<()> {
+    serve_with_metrics(listener, None, shutdown, config, ready).await
+}
+
+/// [`serve`], plus `GET /metrics` on `metrics_listener` when given.
+///
+/// Shutdown, once `shutdown` resolves: health turns NOT_SERVING first; new RPCs other
+/// than health checks are refused with UNAVAILABLE, the listener closes and every
+/// connection gets a GOAWAY; open streams keep running for at most
+/// [`ServerConfig::shutdown_grace`]; streams still open then end with UNAVAILABLE
+/// trailers, and this returns at most half a second later.
+pub async fn serve_with_metrics(
+    listener: TcpListener,
+    metrics_listener: Option<TcpListener>,
+    shutdown: impl Future<Output = ()> + Send + 'static,
+    config: ServerConfig,
+    ready: impl FnOnce(),
+) -> anyhow::Result<()> {
     let t0 = std::time::Instant::now();
+    let max_evaluations = config.max_concurrent_evaluations;
     let state = Arc::new(
-        tokio::task::spawn_blocking(move || {
-            State::with_builtins(config.max_concurrent_evaluations)
-        })
-        .await??,
+        tokio::task::spawn_blocking(move || State::with_builtins(max_evaluations)).await??,
     );
     tracing::info!(
         scenes = state.scenes.read().expect("scene lock").len(),
@@ -112,9 +161,28 @@ pub async fn serve(
             }
         })
     };
+    let metrics_task = metrics_listener.map(|l| {
+        if let Ok(addr) = l.local_addr() {
+            tracing::info!(%addr, "metrics on GET /metrics");
+        }
+        tokio::spawn(metrics::serve_metrics(l, state.clone()))
+    });
 
+    let lifecycle = rpc_layer::Lifecycle::default();
+    let web = config.grpc_web.then(|| {
+        tower::ServiceBuilder::new()
+            .layer(grpc_web_cors())
+            .layer(tonic_web::GrpcWebLayer::new())
+            .into_inner()
+    });
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
     let router = tonic::transport::Server::builder()
+        // gRPC-Web clients (browsers, Unity WebGL) speak HTTP/1.1.
+        .accept_http1(config.grpc_web)
+        .layer(tower::util::option_layer(web))
+        .layer(rpc_layer::RpcLayer {
+            lifecycle: lifecycle.clone(),
+        })
         .add_service(health_service)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
@@ -136,22 +204,41 @@ pub async fn serve(
     ready();
 
     let mut server = std::pin::pin!(server);
-    tokio::select! {
-        r = &mut server => return r.map_err(Into::into),
-        _ = shutdown => {}
-    }
-    tracing::info!(
-        "shutdown: health NOT_SERVING, draining for at most {:?}",
-        SHUTDOWN_GRACE
-    );
-    set_health(&health_reporter, tonic_health::ServingStatus::NotServing).await;
-    let _ = stop_tx.send(());
-    reaper.abort();
-    match tokio::time::timeout(SHUTDOWN_GRACE, server).await {
-        Ok(r) => r.map_err(Into::into),
-        Err(_) => {
-            tracing::warn!("grace period over; closing remaining streams");
-            Ok(())
+    let result = tokio::select! {
+        r = &mut server => r.map_err(Into::into),
+        _ = shutdown => {
+            let grace = config.shutdown_grace;
+            tracing::info!(
+                open_rpcs = lifecycle.open(),
+                grace_ms = grace.as_millis() as u64,
+                "shutdown: health NOT_SERVING, refusing new RPCs, draining open streams"
+            );
+            set_health(&health_reporter, tonic_health::ServingStatus::NotServing).await;
+            lifecycle.begin_drain();
+            let _ = stop_tx.send(());
+            reaper.abort();
+            match tokio::time::timeout(grace, &mut server).await {
+                Ok(r) => r.map_err(Into::into),
+                Err(_) => {
+                    tracing::warn!(
+                        open_rpcs = lifecycle.open(),
+                        "grace period over: ending open streams with UNAVAILABLE"
+                    );
+                    lifecycle.abort_open();
+                    match tokio::time::timeout(CUT_OFF_FLUSH, &mut server).await {
+                        Ok(r) => r.map_err(Into::into),
+                        Err(_) => {
+                            tracing::warn!("connections still open after the cut-off; leaving");
+                            Ok(())
+                        }
+                    }
+                }
+            }
         }
+    };
+    reaper.abort();
+    if let Some(t) = metrics_task {
+        t.abort();
     }
+    result
 }

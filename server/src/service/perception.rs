@@ -182,6 +182,7 @@ impl PerceptionService for Perception {
             Ok::<_, EngineError>((eval, mask))
         })
         .await??;
+        super::metrics::record_evaluations(1);
         let values = features
             .into_iter()
             .zip(&eval.values)

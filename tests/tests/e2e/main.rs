@@ -5,6 +5,10 @@ use tonic::Code;
 use viswarp_client::{camera_look_at, clip_pose, feature, pb, Client, ServingStatus};
 use viswarp_e2e::{shared_data, ServerProcess};
 
+mod client_lib;
+mod ops;
+mod warp_extras;
+
 const CAM_POS: [f32; 3] = [0.0, 1.5, 3.2];
 const CAM_TARGET: [f32; 3] = [0.0, 1.25, 0.0];
 const FOV: f32 = 50.0;
@@ -552,7 +556,7 @@ fn bad_input_gets_a_clear_status_and_never_kills_the_server() {
         let r = client.estimate_features(ok()).await.unwrap();
         assert!(r.values[0].value > 0.0);
 
-        // RPCs of later issues say so.
+        // An unknown clip asset is NOT_FOUND before anything else is looked at.
         let err = client
             .warp_clip(pb::WarpClipRequest {
                 clip_asset_id: "sha256:00".into(),
@@ -560,7 +564,7 @@ fn bad_input_gets_a_clear_status_and_never_kills_the_server() {
             })
             .await
             .unwrap_err();
-        assert_eq!(err.code(), Some(Code::Unimplemented), "{err}");
+        assert_eq!(err.code(), Some(Code::NotFound), "{err}");
         let err = client
             .warp_clip(pb::WarpClipRequest::default())
             .await
@@ -1461,7 +1465,7 @@ fn warp_clip_exports_a_valid_gltf_and_bvh() {
             .warp_clip(pb::WarpClipRequest { clip_asset_id: "some-asset".into(), ..request.clone() })
             .await
             .unwrap_err();
-        assert_eq!(err.code(), Some(Code::Unimplemented), "{err}");
+        assert_eq!(err.code(), Some(Code::NotFound), "{err}");
     });
 }
 
