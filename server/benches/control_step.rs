@@ -7,19 +7,23 @@
 //! poses, skins, refits and traces its whole window) in the same process, checks that
 //! both give identical ω and features, and prints medians, the ratio naive/ours, the
 //! rays each traced and where the fast path's time goes. A second table repeats
-//! W = 22, V = 4 with τ raised to 0.12, where shadow rays decide what is perceived.
+//! W = 22, V = 4 with τ raised to 0.12, where shadow rays decide what is perceived, and
+//! a third the textbook step (each pose's BVH rebuilt, the whole raster traced), also
+//! checked value for value.
 //! Criterion then times the fast path at W = 22, V = 4.
 //!
 //! `VISWARP_BENCH_QUICK=1` runs fewer repetitions (for a smoke run).
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use glam::Vec3;
+use rayon::prelude::*;
 use std::time::Instant;
 use viswarp_server::control::{
     ControllerParams, FrameResult, Mode, SessionConfig, Target, TargetFeature, TargetKind,
     WarpSession,
 };
-use viswarp_server::eval::{FeatureQuery, StepEvaluator, StepRequest};
+use viswarp_server::eval::{evaluate_naive, FeatureQuery, StepEvaluator, StepRequest};
 use viswarp_server::features::FeatureKind;
+use viswarp_server::rig::apply_units;
 use viswarp_server::rig::{standard_units, Transform};
 use viswarp_server::scene::library::AssetLibrary;
 use viswarp_server::scene::{Scene, SceneChanges};
@@ -94,6 +98,63 @@ fn time_frames(
         last = Some(r);
     }
     (median(times), last.unwrap())
+}
+
+/// The textbook step: each of the 2W + 1 poses rebuilt and traced over the whole
+/// raster, in parallel over poses. Returns its wall time and checks its features against
+/// the step evaluator's.
+fn textbook_step(scene: &Scene, m: &[Transform], cam: &Camera, s: &WarpSession) -> f64 {
+    let units = &s.config.units;
+    let queries: Vec<FeatureQuery> = s.config.targets.iter().map(|t| t.query).collect();
+    let (w, q) = (units.len(), queries.len());
+    let omega = vec![0.0; w];
+    let h = s.config.params.h_rad;
+    let t = Instant::now();
+    let values: Vec<Vec<f64>> = (0..=2 * w)
+        .into_par_iter()
+        .map(|j| {
+            let mut o = omega.clone();
+            if j > 0 {
+                o[(j - 1) / 2] += if j % 2 == 1 { h } else { -h };
+            }
+            let mut pose = m.to_vec();
+            apply_units(m, units, &o, &mut pose);
+            evaluate_naive(scene, &pose, cam, &queries, None)
+                .values
+                .iter()
+                .map(|v| v.value)
+                .collect()
+        })
+        .collect();
+    let ms = t.elapsed().as_secs_f64() * 1e3;
+    let mut eval = StepEvaluator::new();
+    let fast = eval
+        .evaluate(&StepRequest {
+            scene,
+            animation: m,
+            units,
+            omega: &omega,
+            h,
+            camera: cam,
+            queries: &queries,
+            previous: None,
+        })
+        .unwrap();
+    let center: Vec<f64> = fast.center.iter().map(|v| v.value).collect();
+    assert_eq!(values[0], center, "textbook vs ours: θ");
+    for k in 0..w {
+        assert_eq!(
+            values[1 + 2 * k],
+            fast.s_plus[k * q..(k + 1) * q],
+            "unit {k} +h"
+        );
+        assert_eq!(
+            values[2 + 2 * k],
+            fast.s_minus[k * q..(k + 1) * q],
+            "unit {k} −h"
+        );
+    }
+    ms
 }
 
 fn table(
@@ -195,6 +256,25 @@ fn control_step(c: &mut Criterion) {
         &[(128, 22, 4), (256, 22, 4)],
         quick,
     );
+
+    println!(
+        "\ntextbook step (every pose rebuilt and traced over the whole raster), W = 22, V = 4"
+    );
+    println!("| raster | textbook ms | ours ms (criterion below) | textbook/ours |");
+    println!("|---|---|---|---|");
+    for side in [128u32, 256] {
+        let cam = camera(side);
+        let s = session(scene, 22, 4, false);
+        let reps = if quick { 1 } else { 3 };
+        let t = median(
+            (0..reps)
+                .map(|_| textbook_step(scene, &m, &cam, &s))
+                .collect(),
+        );
+        let mut fast = session(scene, 22, 4, false);
+        let (ours, _) = time_frames(&mut fast, scene, &m, &cam, if quick { 3 } else { 15 });
+        println!("| {side}² | {t:.1} | {ours:.2} | {:.0}× |", t / ours);
+    }
 
     let mut g = c.benchmark_group("control_step");
     g.sample_size(20);

@@ -78,6 +78,38 @@ pub fn evaluate_with(
     previous: Option<&[PartId]>,
     update: BvhUpdate,
 ) -> Evaluation {
+    evaluate_in(scene, locals, camera, queries, previous, update, false)
+}
+
+/// The textbook evaluation, for comparisons: a new character BVH and every pixel of the
+/// raster traced. Gives the same features as [`evaluate`].
+pub fn evaluate_naive(
+    scene: &Scene,
+    locals: &[Transform],
+    camera: &Camera,
+    queries: &[FeatureQuery],
+    previous: Option<&[PartId]>,
+) -> Evaluation {
+    evaluate_in(
+        scene,
+        locals,
+        camera,
+        queries,
+        previous,
+        BvhUpdate::Rebuild,
+        true,
+    )
+}
+
+fn evaluate_in(
+    scene: &Scene,
+    locals: &[Transform],
+    camera: &Camera,
+    queries: &[FeatureQuery],
+    previous: Option<&[PartId]>,
+    update: BvhUpdate,
+    full_raster: bool,
+) -> Evaluation {
     if let Some(p) = previous {
         assert_eq!(p.len(), camera.pixel_count(), "previous mask size");
     }
@@ -87,7 +119,11 @@ pub fn evaluate_with(
     let t1 = Instant::now();
     let mut samples = SampleBuffer::default();
     // Only pixels that can see the character can be perceived: trace just those.
-    let window = PixelWindow::of(&character, camera);
+    let window = if full_raster {
+        PixelWindow::full(camera)
+    } else {
+        PixelWindow::of(&character, camera)
+    };
     let mut stats = trace_samples_in(
         &scene.environment,
         &character,
