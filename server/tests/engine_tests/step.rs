@@ -474,3 +474,41 @@ fn one_evaluator_follows_a_moved_occluder_and_a_moved_camera() {
         println!("{label}: coverage of the upper body {:.5}", center[0]);
     }
 }
+
+#[test]
+fn a_playing_clip_rebuilds_the_template_rarely() {
+    // The template is refit frame after frame and rebuilt only when refitting has
+    // loosened it; a waving arm must not force a rebuild every frame.
+    let sc = scene("pillar");
+    let units = standard_units(&sc.character.skeleton, sc.roles.as_ref().unwrap()).unwrap();
+    let clip = sc.clip("wave_right").unwrap();
+    let q = queries(sc);
+    let cam = camera(20.0, 3.2, 48);
+    let omega = vec![0.0; units.len()];
+    let mut eval = StepEvaluator::new();
+    let frames = 60;
+    for f in 0..frames {
+        let mut m = sc.rest_pose();
+        clip.sample(f as f32 / 30.0, &mut m);
+        eval.evaluate(&StepRequest {
+            scene: sc,
+            animation: &m,
+            units: &units,
+            omega: &omega,
+            h: 0.02,
+            camera: &cam,
+            queries: &q,
+            previous: None,
+        })
+        .unwrap();
+    }
+    println!(
+        "{} template builds over {frames} frames of wave_right",
+        eval.rebuilds
+    );
+    assert!(
+        eval.rebuilds <= frames / 4,
+        "{} builds in {frames} frames",
+        eval.rebuilds
+    );
+}
