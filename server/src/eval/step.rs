@@ -32,7 +32,7 @@
 use super::{FeatureQuery, StageTimes};
 use crate::error::{EngineError, Result};
 use crate::features::{feature_for, FeatureInput, FeatureOutput};
-use crate::rig::{apply_units, local_to_model, skin_vertex, Transform, WarpUnit};
+use crate::rig::{apply_units, local_to_model, skin_vertex, try_apply_units, Transform, WarpUnit};
 use crate::scene::{triangle_over, MeshBind, PosedCharacter, Scene};
 use crate::trace::{
     lit_with_bounds, shadow_segments_meet, Camera, PartId, PartMask, PixelWindow, SampleBuffer,
@@ -569,6 +569,10 @@ impl StepEvaluator {
     pub fn evaluate(&mut self, req: &StepRequest) -> Result<StepValues> {
         validate(req)?;
         let t0 = Instant::now();
+        let mut theta = req.animation.to_vec();
+        // Also checks ω (one finite value per unit) and the units' joints, before the
+        // plan indexes the skeleton with them.
+        try_apply_units(req.animation, req.units, req.omega, &mut theta)?;
         let scene = req.scene;
         if !self.plan.as_ref().is_some_and(|p| p.fits(scene, req.units)) {
             self.plan = Some(StepPlan::new(scene, req.units));
@@ -576,8 +580,6 @@ impl StepEvaluator {
         }
         self.generation += 1;
         let mut values = StepValues::default();
-        let mut theta = req.animation.to_vec();
-        apply_units(req.animation, req.units, req.omega, &mut theta);
 
         // Pose θ over the template, rebuilding it when it has grown too loose.
         let tp = Instant::now();
@@ -689,35 +691,11 @@ fn validate(req: &StepRequest) -> Result<()> {
             ),
         ));
     }
-    if req.omega.len() != req.units.len() {
-        return Err(EngineError::invalid(
-            "omega",
-            format!("{} values for {} units", req.omega.len(), req.units.len()),
-        ));
-    }
-    if let Some(k) = req.omega.iter().position(|w| !w.is_finite()) {
-        return Err(EngineError::invalid(
-            format!("omega[{k}]"),
-            format!("must be finite, got {}", req.omega[k]),
-        ));
-    }
     if !(req.h.is_finite() && req.h > 0.0) {
         return Err(EngineError::invalid(
             "controller.h_rad",
             format!("must be finite and > 0, got {}", req.h),
         ));
-    }
-    for (k, u) in req.units.iter().enumerate() {
-        if let Some(i) = u.dofs.iter().position(|d| d.joint >= skel.len()) {
-            return Err(EngineError::invalid(
-                format!("units[{k}].dofs[{i}].joint"),
-                format!(
-                    "joint {} is out of range ({} joints)",
-                    u.dofs[i].joint,
-                    skel.len()
-                ),
-            ));
-        }
     }
     if let Some(p) = req.previous {
         if p.len() != req.camera.pixel_count() {

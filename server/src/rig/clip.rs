@@ -32,6 +32,16 @@ pub struct Clip {
 }
 
 impl Clip {
+    /// The clip's key rate: from its first track with two keys, at most 240 Hz; 30 Hz
+    /// when no track has two keys. Retargeting and export keep it.
+    pub fn key_rate_hz(&self) -> f32 {
+        self.tracks
+            .iter()
+            .find(|t| t.times.len() > 1)
+            .map(|t| 1.0 / (t.times[1] - t.times[0]).max(1.0 / 240.0))
+            .unwrap_or(30.0)
+    }
+
     /// Maps a request time to clip time: wrapped into `[0, duration)` when looping,
     /// else clamped to `[0, duration]`.
     pub fn clip_time(&self, t: f32, looping: bool) -> f32 {

@@ -641,12 +641,7 @@ fn retargeted_clips(
                 ));
             }
             // Keep the source's key rate (BVH frame rate), at most 240 Hz.
-            let rate = clip
-                .tracks
-                .iter()
-                .find(|t| t.times.len() > 1)
-                .map(|t| 1.0 / (t.times[1] - t.times[0]).max(1.0 / 240.0))
-                .unwrap_or(30.0);
+            let rate = clip.key_rate_hz();
             let out = crate::rig::retarget_clip(
                 &src.skeleton,
                 &source_roles,

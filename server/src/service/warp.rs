@@ -822,12 +822,7 @@ fn asset_clip(scene: &Scene, asset: &AssetRecord, name: &str) -> Result<Clip> {
     let candidates = (!src.skin_joints.is_empty()).then_some(&src.skin_joints[..]);
     let source_roles = find_roles(&src.skeleton, candidates, &[])
         .map_err(|e| EngineError::invalid("clip_asset_id", format!("asset '{}': {e}", asset.id)))?;
-    let rate = clip
-        .tracks
-        .iter()
-        .find(|t| t.times.len() > 1)
-        .map(|t| 1.0 / (t.times[1] - t.times[0]).max(1.0 / 240.0))
-        .unwrap_or(30.0);
+    let rate = clip.key_rate_hz();
     retarget_clip(
         &src.skeleton,
         &source_roles,

@@ -334,6 +334,17 @@ fn step_rejects_bad_input_with_the_field() {
         let e = eval.evaluate(&r).expect_err("rejected");
         assert!(e.to_string().contains(field), "{field}: {e}");
     }
+    // A unit naming a joint the skeleton does not have: an error, not a panic.
+    let mut bad_unit = units[0].clone();
+    bad_unit.dofs[0].joint = 999;
+    let e = eval
+        .evaluate(&StepRequest {
+            units: std::slice::from_ref(&bad_unit),
+            omega: &[0.0],
+            ..req
+        })
+        .expect_err("rejected");
+    assert!(e.to_string().contains("units[0].dofs[0].joint"), "{e}");
     // W = 0: only θ is evaluated.
     let v = eval
         .evaluate(&StepRequest {
