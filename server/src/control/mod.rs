@@ -5,7 +5,7 @@
 //! [`finite_difference_poses`]), optionally s(m(t)) of the unwarped pose, and returns
 //! the next warp vector ω' with the diagnostics the service reports:
 //!
-//! 1. J[q][k] = (s_q(θ + h e_k) − s_q(θ − h e_k)) / (2h)  ([`jacobian`]);
+//! 1. `J[q][k]` = (s_q(θ + h e_k) − s_q(θ − h e_k)) / (2h)  ([`jacobian`]);
 //! 2. s*_q from each [`Target`] ([`Target::resolve`]), e = s* − s, and if
 //!    ‖e‖ > DS_max then e ← DS_max · e/‖e‖ (the cap is in feature units, on the
 //!    unweighted e);

@@ -82,7 +82,7 @@ pub struct StepOutput {
     pub diagnostics: Diagnostics,
 }
 
-/// J[q][k] = (s_plus[k·Q + q] − s_minus[k·Q + q]) / (2h), a Q × W matrix.
+/// `J[q][k] = (s_plus[k·Q + q] − s_minus[k·Q + q]) / (2h)`, a Q × W matrix.
 /// Panics if the slices are shorter than W·Q (use [`step`] for validated input).
 pub fn jacobian(s_plus: &[f64], s_minus: &[f64], q: usize, w: usize, h: f64) -> DMatrix<f64> {
     let inv = 1.0 / (2.0 * h);

@@ -4,31 +4,41 @@
 //! Enters: a [`Scene`], the animation pose m(t), the warping units and ω, the
 //! finite-difference step h, a [`Camera`], feature queries and the previous frame's
 //! mask. Leaves: [`StepValues`]: the features of θ = m(t) ⊕ ω and of every
-//! θ ± h·e_k, **identical** to running [`evaluate`](super::evaluate) on each of those
-//! poses (the engine tests and the `control_step` benchmark check it value for value),
-//! plus ray counts and per-stage times.
+//! θ ± h·e_k, equal to running [`evaluate`](super::evaluate) on each of those poses
+//! (the engine tests and the `control_step` benchmark check it value for value), plus
+//! ray counts and per-stage times.
 //!
 //! How the 2W perturbations avoid most of the work:
+//! - the character BVH is a template built for an earlier reference pose and refit,
+//!   rebuilt when refitting has loosened it by [`REBUILD_AREA_RATIO`];
 //! - the reference pose θ is posed, skinned, refit and traced once; each pixel of the
-//!   character's window keeps its environment hit (the environment and camera are fixed
-//!   within a step, so a perturbation traces the small character BVH only, with that
-//!   distance as `t_max`), its character hit and whether its lit/unlit decision cast
-//!   shadow rays at all;
-//! - a unit moves only the joints below it: a [`StepPlan`], built once per scene and
+//!   character's window keeps its environment hit (kept from step to step while the
+//!   camera and the environment stay, so perturbations trace the small character BVH
+//!   only, with that distance as `t_max`), its character hit, and whether its lit/unlit
+//!   decision depends on shadows at all;
+//! - a unit moves only the joints below it: a [`StepPlan`], built once per character and
 //!   unit set, lists for each unit the vertices, triangles (as BVH slots) and BVH nodes
 //!   its joints can move. A perturbation re-runs forward kinematics from the unit's first
 //!   joint, re-skins only those vertices, rewrites only those triangles, and refits only
-//!   the leaves and inner nodes above them. The BVH it traces is therefore the very BVH
-//!   the naive path's refit produces, node for node;
-//! - a pixel is re-traced only when its ray can meet the moved triangles' bounds before
-//!   the hit it already has (or its hit is on a moved triangle); a shadow-dependent
-//!   pixel is re-shaded only when a shadow segment meets those bounds; every other pixel
-//!   keeps the reference result;
-//! - lit/unlit is decided with bounds on the light sum ([`lit_with_bounds`]), so shadow
-//!   rays run only where an occluder could change the decision;
+//!   the leaves and inner nodes above them: node for node the BVH a full refit of the
+//!   template gives;
+//! - a pixel is re-traced only when its ray can meet the moved triangles' bounds in
+//!   front of the hit it already has (or its hit is on a moved triangle), and then only
+//!   in front of a hit it is known to keep; a shadow-dependent pixel is re-shaded only
+//!   when a shadow segment meets those bounds; every other pixel keeps the reference
+//!   result;
+//! - lit/unlit is decided with exact bounds on the light sum ([`lit_with_bounds`]), so
+//!   shadow rays run only where an occluder could change the decision;
+//! - unoccluded pixels (visibility) are tested against the mask's own moved triangles,
+//!   with BVH subtrees pruned by the parts below them;
 //! - features read only the pixels that can be perceived (the windows);
 //! - every worker thread owns a [`Scratch`] copy of the reference that perturbations
-//!   modify in place and restore, so the hot loops allocate nothing.
+//!   modify in place and restore, so the per-pixel loops allocate nothing.
+//!
+//! Every triangle, box and ray test is the arithmetic the naive path runs, so hits and
+//! features agree exactly. The one thing traversal order could decide is which of two
+//! triangles at exactly the same distance wins; with a different BVH topology than the
+//! naive path's that could differ in principle, and no test or benchmark has met it.
 use super::{FeatureQuery, StageTimes};
 use crate::error::{EngineError, Result};
 use crate::features::{feature_for, FeatureInput, FeatureOutput};
@@ -82,7 +92,7 @@ impl Footprint {
     }
 }
 
-/// Per scene character and unit set: each unit's [`Footprint`], bound to the BVH
+/// Per scene character and unit set: each unit's footprint (what its joints move), bound to the BVH
 /// topology the step evaluator refits. Built once, re-bound when that BVH is rebuilt.
 pub struct StepPlan {
     footprints: Vec<Footprint>,
@@ -103,7 +113,7 @@ fn unit_key(units: &[WarpUnit]) -> Vec<Vec<(usize, bool)>> {
 
 impl StepPlan {
     /// Finds what each unit moves on `scene`'s character (unbound: call
-    /// [`StepPlan::bind`] before use).
+    /// `StepPlan::bind` before use).
     pub fn new(scene: &Scene, units: &[WarpUnit]) -> StepPlan {
         let character = &scene.character;
         let skel = &character.skeleton;

@@ -3,7 +3,7 @@
 //! Enters: the bytes of a `.glb` (or self-contained `.gltf`). Leaves: an
 //! [`ImportedAsset`] — every node of the default scene as a skeleton joint
 //! (parents first), meshes bound to a skin or rigidly to a node, clips and punctual
-//! lights. Nothing here is used per frame; [`super::model`] turns it into runtime data.
+//! lights. Nothing here is used per frame; `scene::model` turns it into runtime data.
 use crate::error::{EngineError, Result};
 use crate::rig::{Clip, Interpolation, Skeleton, Track, TrackValues, Transform};
 use crate::trace::AlbedoTexture;
