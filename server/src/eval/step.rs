@@ -99,6 +99,9 @@ pub struct StepPlan {
     /// Held, so that its address cannot be reused by another character.
     character: Arc<crate::scene::CharacterModel>,
     prop_joints: Vec<usize>,
+    /// The scene's part ids of the character's and the props' triangles: the template
+    /// and the workers' copies carry them.
+    parts: (Vec<PartId>, Vec<PartId>),
     unit_dofs: Vec<Vec<(usize, bool)>>,
     /// Generation of the template the slots refer to (0 = unbound).
     bound_to: u64,
@@ -194,6 +197,10 @@ impl StepPlan {
             footprints,
             character: scene.character.clone(),
             prop_joints: scene.props.iter().map(|p| p.joint).collect(),
+            parts: {
+                let (t, p) = scene.character_parts();
+                (t.to_vec(), p.to_vec())
+            },
             unit_dofs: unit_key(units),
             bound_to: 0,
         }
@@ -273,9 +280,13 @@ impl StepPlan {
         self.bound_to = generation;
     }
 
-    /// Whether this plan was built for `scene`'s character and props and `units`.
+    /// Whether this plan was built for `scene`'s character, props and part ids and for
+    /// `units`.
     pub fn fits(&self, scene: &Scene, units: &[WarpUnit]) -> bool {
+        let (t, p) = scene.character_parts();
         Arc::ptr_eq(&self.character, &scene.character)
+            && self.parts.0 == t
+            && self.parts.1 == p
             && self.prop_joints.len() == scene.props.len()
             && self
                 .prop_joints

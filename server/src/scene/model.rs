@@ -907,6 +907,11 @@ impl Scene {
         )
     }
 
+    /// Part ids of the character's mesh triangles (mesh after mesh) and of each prop.
+    pub fn character_parts(&self) -> (&[PartId], &[PartId]) {
+        (&self.triangle_part, &self.prop_part)
+    }
+
     /// The character at rest: its BVH is the template every refit keeps, and its
     /// `order` maps BVH slots to character triangles (mesh after mesh, then props).
     pub fn rest_character(&self) -> &TriangleSet {

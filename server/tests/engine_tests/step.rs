@@ -444,6 +444,11 @@ fn one_evaluator_follows_a_moved_occluder_and_a_moved_camera() {
             ..SceneChanges::default()
         },
     );
+    // Same character, other part ids: the forearm tagged as part of the hand.
+    let mut spec = sc.spec.clone();
+    spec.part_tags
+        .push(("forearm_r_mesh".into(), "hand_r".into()));
+    let retagged = Scene::build(spec).unwrap();
     let mut eval = StepEvaluator::new();
     let front = camera(0.0, 3.2, 64);
     let side = camera(30.0, 3.2, 64);
@@ -453,6 +458,8 @@ fn one_evaluator_follows_a_moved_occluder_and_a_moved_camera() {
         ("pillar hidden", &hidden, &front),
         ("pillar hidden, side", &hidden, &side),
         ("pillar, side", sc, &side),
+        ("forearm tagged hand_r", &retagged, &side),
+        ("pillar again, side", sc, &side),
     ] {
         let v = eval
             .evaluate(&StepRequest {
