@@ -14,6 +14,23 @@ const CAM_TARGET: [f32; 3] = [0.0, 1.25, 0.0];
 const FOV: f32 = 50.0;
 const SIDE: u32 = 128;
 
+/// The built-in scenes, in the order ListBuiltins gives them.
+const BUILTIN_SCENES: [&str; 6] = [
+    "open_room",
+    "pillar",
+    "fence",
+    "dim_room",
+    "office",
+    "show_tablet",
+];
+
+fn builtin_scene_ids(r: &pb::ListBuiltinsResponse) -> Vec<&str> {
+    r.scenes
+        .iter()
+        .map(|s| s.scene.as_ref().unwrap().id.as_str())
+        .collect()
+}
+
 fn rt() -> tokio::runtime::Runtime {
     tokio::runtime::Builder::new_multi_thread()
         .enable_all()
@@ -200,22 +217,7 @@ fn builtins_are_listed_with_parts_and_clips() {
     rt().block_on(async {
         let client = server.client().await.unwrap();
         let b = client.list_builtins().await.unwrap();
-        let ids: Vec<&str> = b
-            .scenes
-            .iter()
-            .map(|s| s.scene.as_ref().unwrap().id.as_str())
-            .collect();
-        assert_eq!(
-            ids,
-            [
-                "open_room",
-                "pillar",
-                "fence",
-                "dim_room",
-                "office",
-                "show_tablet"
-            ]
-        );
+        assert_eq!(builtin_scene_ids(&b), BUILTIN_SCENES);
         for s in &b.scenes {
             for p in viswarp_server::scene::PART_VOCABULARY {
                 assert!(s.parts.iter().any(|x| x == p), "part {p} in {:?}", s.parts);

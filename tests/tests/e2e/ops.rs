@@ -567,22 +567,7 @@ fn grpc_web_over_http1_with_cors() {
             "{trailers:?}"
         );
         let reply = pb::ListBuiltinsResponse::decode(messages[0].as_slice()).unwrap();
-        let ids: Vec<&str> = reply
-            .scenes
-            .iter()
-            .map(|s| s.scene.as_ref().unwrap().id.as_str())
-            .collect();
-        assert_eq!(
-            ids,
-            [
-                "open_room",
-                "pillar",
-                "fence",
-                "dim_room",
-                "office",
-                "show_tablet"
-            ]
-        );
+        assert_eq!(super::builtin_scene_ids(&reply), super::BUILTIN_SCENES);
 
         // Health over gRPC-Web, as a WebGL client's readiness probe.
         let (status, _, body) = http1(
