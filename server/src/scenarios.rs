@@ -25,7 +25,7 @@ use crate::eval::{evaluate, FeatureQuery};
 use crate::features::FeatureKind;
 use crate::rig::{standard_unit, StandardUnit, Transform, WarpUnit};
 use crate::scene::roles::Side;
-use crate::scene::Scene;
+use crate::scene::{Scene, PART_VOCABULARY};
 use crate::trace::{Camera, PartMask};
 use glam::{Quat, Vec3};
 use std::time::Instant;
@@ -248,26 +248,9 @@ pub const BOTH_ARMS_SPINE: [StandardUnit; 13] = [
     SpineRotate,
 ];
 
-/// Head, torso, arms and hands.
-pub const UPPER_BODY: [&str; 8] = [
-    "head",
-    "torso",
-    "upper_arm_l",
-    "upper_arm_r",
-    "forearm_l",
-    "forearm_r",
-    "hand_l",
-    "hand_r",
-];
-const UPPER_BODY_BUT_HEAD: [&str; 7] = [
-    "torso",
-    "upper_arm_l",
-    "upper_arm_r",
-    "forearm_l",
-    "forearm_r",
-    "hand_l",
-    "hand_r",
-];
+/// Head, torso, arms and hands: the humanoid parts before the legs.
+pub const UPPER_BODY: &[&str] = PART_VOCABULARY.split_at(8).0;
+const UPPER_BODY_BUT_HEAD: &[&str] = UPPER_BODY.split_at(1).1;
 const HEAD_HANDS: [&str; 3] = ["head", "hand_l", "hand_r"];
 const ARMS_HANDS: [&str; 4] = ["forearm_l", "forearm_r", "hand_l", "hand_r"];
 const HAND_HEAD_TORSO: [&str; 3] = ["hand_r", "head", "torso"];
@@ -282,7 +265,7 @@ const COV_TABLET: FeatureDef = FeatureDef::new("cov(tablet)", Coverage, &["table
 const COV_HAND_HEAD_TORSO: FeatureDef =
     FeatureDef::new("cov(hand_r+head+torso)", Coverage, &HAND_HEAD_TORSO);
 const COV_HAND_R: FeatureDef = FeatureDef::new("cov(hand_r)", Coverage, &["hand_r"]);
-const COV_UPPER: FeatureDef = FeatureDef::new("cov(upper body)", Coverage, &UPPER_BODY);
+const COV_UPPER: FeatureDef = FeatureDef::new("cov(upper body)", Coverage, UPPER_BODY);
 const COV_HEAD: FeatureDef = FeatureDef::new("cov(head)", Coverage, &["head"]);
 const COV_TORSO: FeatureDef = FeatureDef::new("cov(torso)", Coverage, &["torso"]);
 
@@ -497,7 +480,7 @@ pub fn all() -> Vec<Scenario> {
             vec![
                 TargetDef::new(COV_HEAD, TargetKind::DeltaFromUnwarped(0.0), 4.0),
                 TargetDef::new(
-                    FeatureDef::new("cov(upper body but head)", Coverage, &UPPER_BODY_BUT_HEAD),
+                    FeatureDef::new("cov(upper body but head)", Coverage, UPPER_BODY_BUT_HEAD),
                     TargetKind::Minimize,
                     1.0,
                 ),

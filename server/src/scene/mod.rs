@@ -17,7 +17,7 @@ pub use descriptor::{
     CameraDescriptor, LightingDescriptor, PropDescriptor, SceneDescriptor, TransformDescriptor,
 };
 pub use model::{
-    triangle_over, BvhUpdate, CharacterMesh, CharacterModel, MeshBind, PoseTimes, PosedCharacter,
-    Prop, Scene, StaticModel, PART_VOCABULARY,
+    clip_asset_roles, retarget_asset_clip, triangle_over, BvhUpdate, CharacterMesh, CharacterModel,
+    MeshBind, PoseTimes, PosedCharacter, Prop, Scene, StaticModel, PART_VOCABULARY,
 };
 pub use spec::{NodeOverride, PropSpec, SceneChanges, SceneSpec, MAX_LIGHTS};

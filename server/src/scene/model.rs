@@ -600,6 +600,41 @@ fn bake_environment(envs: &[Arc<AssetRecord>], overrides: &[NodeOverride]) -> Re
 pub const MAX_CLIP_ASSETS: usize = 16;
 
 /// The character's clips followed by every clip of `assets`, retargeted by role.
+/// The humanoid roles of a clip asset's own skeleton (errors name `field`).
+pub fn clip_asset_roles(asset: &AssetRecord, field: &str) -> Result<RoleMap> {
+    let src = &asset.imported;
+    let candidates = (!src.skin_joints.is_empty()).then_some(&src.skin_joints[..]);
+    find_roles(&src.skeleton, candidates, &[])
+        .map_err(|e| EngineError::invalid(field, format!("asset '{}': {e}", asset.id)))
+}
+
+/// `clip` of `asset` retargeted by role onto `target`, keeping the source's key rate
+/// (a BVH's frame rate, at most 240 Hz; errors name `field`).
+pub fn retarget_asset_clip(
+    asset: &AssetRecord,
+    source_roles: &RoleMap,
+    clip: &Clip,
+    target: &Skeleton,
+    target_roles: &RoleMap,
+    field: &str,
+) -> Result<Clip> {
+    crate::rig::retarget_clip(
+        &asset.imported.skeleton,
+        source_roles,
+        clip,
+        target,
+        target_roles,
+        &clip.name,
+        clip.key_rate_hz(),
+    )
+    .map_err(|e| {
+        EngineError::invalid(
+            field,
+            format!("retargeting '{}' of asset '{}': {e}", clip.name, asset.id),
+        )
+    })
+}
+
 fn retargeted_clips(
     character: &CharacterModel,
     roles: Option<&RoleMap>,
@@ -624,9 +659,7 @@ fn retargeted_clips(
     for (k, a) in assets.iter().enumerate() {
         let field = format!("clip_asset_ids[{k}]");
         let src = &a.imported;
-        let candidates = (!src.skin_joints.is_empty()).then_some(&src.skin_joints[..]);
-        let source_roles = find_roles(&src.skeleton, candidates, &[])
-            .map_err(|e| EngineError::invalid(field.clone(), format!("asset '{}': {e}", a.id)))?;
+        let source_roles = clip_asset_roles(a, &field)?;
         if src.clips.is_empty() {
             return Err(EngineError::invalid(
                 field,
@@ -640,20 +673,14 @@ fn retargeted_clips(
                     format!("clip name '{}' is already taken", clip.name),
                 ));
             }
-            // Keep the source's key rate (BVH frame rate), at most 240 Hz.
-            let rate = clip.key_rate_hz();
-            let out = crate::rig::retarget_clip(
-                &src.skeleton,
+            let out = retarget_asset_clip(
+                a,
                 &source_roles,
                 clip,
                 &character.skeleton,
                 target_roles,
-                &clip.name,
-                rate,
-            )
-            .map_err(|e| {
-                EngineError::invalid(field.clone(), format!("retargeting '{}': {e}", clip.name))
-            })?;
+                &field,
+            )?;
             clips.push(out);
         }
     }

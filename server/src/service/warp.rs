@@ -13,12 +13,10 @@ use crate::control::{
 use crate::error::{EngineError, Result};
 use crate::eval::evaluate;
 use crate::rig::{
-    custom_unit, retarget_clip, standard_unit, standard_units, AxisFrame, Clip, StandardUnit,
-    WarpUnit,
+    custom_unit, standard_unit, standard_units, AxisFrame, Clip, StandardUnit, WarpUnit,
 };
 use crate::scene::library::AssetRecord;
-use crate::scene::roles::find_roles;
-use crate::scene::Scene;
+use crate::scene::{clip_asset_roles, retarget_asset_clip, Scene};
 use crate::trace::Camera;
 use glam::{Quat, Vec3};
 use std::pin::Pin;
@@ -819,25 +817,15 @@ fn asset_clip(scene: &Scene, asset: &AssetRecord, name: &str) -> Result<Clip> {
             ),
         )
     })?;
-    let candidates = (!src.skin_joints.is_empty()).then_some(&src.skin_joints[..]);
-    let source_roles = find_roles(&src.skeleton, candidates, &[])
-        .map_err(|e| EngineError::invalid("clip_asset_id", format!("asset '{}': {e}", asset.id)))?;
-    let rate = clip.key_rate_hz();
-    retarget_clip(
-        &src.skeleton,
+    let source_roles = clip_asset_roles(asset, "clip_asset_id")?;
+    retarget_asset_clip(
+        asset,
         &source_roles,
         clip,
         &scene.character.skeleton,
         target_roles,
-        &clip.name,
-        rate,
+        "clip_asset_id",
     )
-    .map_err(|e| {
-        EngineError::invalid(
-            "clip_asset_id",
-            format!("retargeting '{}' of asset '{}': {e}", clip.name, asset.id),
-        )
-    })
 }
 
 /// Validates a `WarpClip` request (cheap checks, before any evaluation; retargeting a

@@ -585,13 +585,19 @@ fn coverage_of(r: &pb::EstimateFeaturesResponse) -> u64 {
     r.values[0].perceived_pixels
 }
 
+/// Perceived pixels of `hand_r` in `scene` (wave_right at 0.5 s, the test camera).
+async fn hand_coverage(client: &Client, scene: &str) -> u64 {
+    let req = estimate_req(scene, &["hand_r"], &[pb::FeatureKind::Coverage]);
+    coverage_of(&client.estimate_features(req).await.unwrap())
+}
+
 #[test]
 fn scene_changes_move_and_hide_occluders_per_request() {
     let server = ServerProcess::start().unwrap();
     rt().block_on(async {
         let client = server.client().await.unwrap();
         let req = || estimate_req("pillar", &["hand_r"], &[pb::FeatureKind::Coverage]);
-        let open = coverage_of(&client.estimate_features(estimate_req("open_room", &["hand_r"], &[pb::FeatureKind::Coverage])).await.unwrap());
+        let open = hand_coverage(&client, "open_room").await;
         let behind = coverage_of(&client.estimate_features(req()).await.unwrap());
         let node = |transform: Option<pb::Transform>, hidden: bool| pb::SceneChanges {
             node_transforms: vec![pb::NodeTransform { node: "pillar".into(), transform, hidden }],
@@ -702,26 +708,8 @@ fn uploaded_assets_build_scenes_that_measure_like_the_builtins() {
             info.scene.as_ref().unwrap().lights.len() >= 2,
             "lights come from the environment"
         );
-        let mine = coverage_of(
-            &client
-                .estimate_features(estimate_req(
-                    "my-pillar",
-                    &["hand_r"],
-                    &[pb::FeatureKind::Coverage],
-                ))
-                .await
-                .unwrap(),
-        );
-        let builtin = coverage_of(
-            &client
-                .estimate_features(estimate_req(
-                    "pillar",
-                    &["hand_r"],
-                    &[pb::FeatureKind::Coverage],
-                ))
-                .await
-                .unwrap(),
-        );
+        let mine = hand_coverage(&client, "my-pillar").await;
+        let builtin = hand_coverage(&client, "pillar").await;
         assert_eq!(mine, builtin, "same assets, same pixels");
 
         // A stored update moves the pillar for good.
@@ -742,26 +730,8 @@ fn uploaded_assets_build_scenes_that_measure_like_the_builtins() {
             .await
             .unwrap();
         assert_eq!(updated.revision, 2);
-        let open = coverage_of(
-            &client
-                .estimate_features(estimate_req(
-                    "open_room",
-                    &["hand_r"],
-                    &[pb::FeatureKind::Coverage],
-                ))
-                .await
-                .unwrap(),
-        );
-        let now = coverage_of(
-            &client
-                .estimate_features(estimate_req(
-                    "my-pillar",
-                    &["hand_r"],
-                    &[pb::FeatureKind::Coverage],
-                ))
-                .await
-                .unwrap(),
-        );
+        let open = hand_coverage(&client, "open_room").await;
+        let now = hand_coverage(&client, "my-pillar").await;
         assert_eq!(now, open);
         let stale = client
             .update_scene(pb::UpdateSceneRequest {
