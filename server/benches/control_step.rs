@@ -17,16 +17,14 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use glam::Vec3;
 use rayon::prelude::*;
 use std::time::Instant;
-use viswarp_server::control::{
-    ControllerParams, FrameResult, Mode, SessionConfig, Target, TargetFeature, TargetKind,
-    WarpSession,
-};
+use viswarp_server::control::{ControllerParams, Target, TargetKind};
 use viswarp_server::eval::{evaluate_naive, FeatureQuery, StepEvaluator, StepRequest};
 use viswarp_server::features::FeatureKind;
 use viswarp_server::rig::apply_units;
 use viswarp_server::rig::{standard_units, Transform};
 use viswarp_server::scene::library::AssetLibrary;
 use viswarp_server::scene::{Scene, SceneChanges};
+use viswarp_server::session::{FrameResult, Mode, SessionConfig, TargetFeature, WarpSession};
 use viswarp_server::trace::{Camera, Perception};
 
 fn targets(scene: &Scene, v: usize) -> Vec<TargetFeature> {
@@ -135,6 +133,7 @@ fn textbook_step(scene: &Scene, m: &[Transform], cam: &Camera, s: &WarpSession) 
             units,
             omega: &omega,
             h,
+            unit_h: None,
             camera: cam,
             queries: &queries,
             previous: None,
@@ -190,6 +189,7 @@ fn table(
             units: &fast.config.units,
             omega: &omega,
             h: fast.config.params.h_rad,
+            unit_h: None,
             camera: &cam,
             queries: &queries,
             previous: None,

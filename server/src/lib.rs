@@ -31,6 +31,7 @@ pub mod rig;
 pub mod scenarios;
 pub mod scene;
 pub mod service;
+pub mod session;
 pub mod trace;
 
 pub use service::{serve, ServerConfig};

@@ -17,15 +17,17 @@
 //! Users: the engine tests (`server/tests/engine_tests/scenarios.rs`, which assert the
 //! case studies' margins on these definitions) and the `viswarp-scenarios` binary (the
 //! unwarped / SF_adaptation / viswarp table of the README).
-use crate::control::{
-    ControllerParams, FrameResult, Mode, SessionConfig, TargetFeature, TargetKind, WarpSession,
-};
+pub mod mocap;
+pub mod occluder;
+
+use crate::control::{ControllerParams, TargetKind};
 use crate::error::{EngineError, Result};
 use crate::eval::{evaluate, FeatureQuery};
 use crate::features::FeatureKind;
 use crate::rig::{standard_unit, StandardUnit, Transform, WarpUnit};
 use crate::scene::roles::Side;
 use crate::scene::{Scene, PART_VOCABULARY};
+use crate::session::{FrameResult, Mode, SessionConfig, TargetFeature, WarpSession};
 use crate::trace::{Camera, PartMask};
 use glam::{Quat, Vec3};
 use std::time::Instant;
@@ -525,6 +527,7 @@ pub fn mode_label(mode: Mode) -> &'static str {
         Mode::None => "unwarped",
         Mode::SfAdaptation => "SF_adaptation",
         Mode::Viswarp => "viswarp",
+        Mode::Paper => "paper",
     }
 }
 

@@ -52,8 +52,11 @@ pub async fn connect(addr: &str, timeout_s: f64) -> Result<Client> {
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum Mode {
-    /// Damped-least-squares feature control (the paper's method).
+    /// viswarp's controller (the default): damped least squares with pixel-sized
+    /// finite differences, a silhouette gradient for hidden parts and accept-or-backtrack.
     Viswarp,
+    /// The paper's one-step damped-least-squares loop.
+    Paper,
     /// The paper's "SF adaptation" baseline.
     Sf,
     /// No warping; features are still measured.
@@ -119,6 +122,7 @@ impl ControlArgs {
         let mode = match self.mode {
             Mode::Viswarp => pb::ControllerMode::Viswarp,
             Mode::Sf => pb::ControllerMode::SfAdaptation,
+            Mode::Paper => pb::ControllerMode::Paper,
             Mode::None => pb::ControllerMode::None,
         };
         Ok(pb::WarpConfig {

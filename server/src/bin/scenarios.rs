@@ -1,18 +1,24 @@
-//! `viswarp-scenarios` — replays the paper's case studies (`viswarp_server::scenarios`)
-//! unwarped, with the SF_adaptation baseline and with viswarp, and prints the
-//! controlled feature of each side by side.
+//! `viswarp-scenarios` — replays a suite of scenarios unwarped, with the SF_adaptation
+//! baseline, with the paper's controller and with viswarp's, and prints them side by
+//! side.
 //!
-//! Enters: flags (`--only <id>`, `--raster N`, `--csv FILE`). Leaves: on stdout an
-//! aligned Markdown table — per scenario the controlled feature's mean over the
-//! summary frames in the three modes, what the case study requests, and the share of
-//! the requested change each controller closes; with `--csv`, every frame of every
-//! measure in every mode.
+//! Enters: flags (`--suite paper|mocap`, `--only <id>`, `--raster N`, `--csv FILE`,
+//! and for the mocap suite `--json FILE`, `--plot FILE.png`, `--data DIR`). Leaves: on
+//! stdout an aligned Markdown table. `--suite paper` (the default): per case study the
+//! controlled feature's mean over the summary frames in every mode, what the case study
+//! requests, and the share of the requested change each controller closes. `--suite
+//! mocap`: per scenario the closure from frame 10, the wrong-direction rate, the
+//! release ratio, evaluations per frame and the median step, per controller
+//! (`viswarp_server::scenarios::mocap`).
 use anyhow::{bail, Context, Result};
 use clap::Parser;
 use std::fmt::Write as _;
-use viswarp_server::control::Mode;
 use viswarp_server::scenarios::{self, mode_label, Goal, Observer, Scenario, ScenarioRun, Summary};
 use viswarp_server::scene::library::AssetLibrary;
+use viswarp_server::session::Mode;
+
+#[path = "scenarios/mocap_suite.rs"]
+mod mocap_suite;
 
 #[derive(Parser, Debug)]
 #[command(
@@ -29,9 +35,30 @@ struct Args {
     /// Also write every frame of every measure in every mode to this CSV file.
     #[arg(long)]
     csv: Option<std::path::PathBuf>,
+    /// Which suite: the paper's case studies on the built-in scenes, or the real-mocap
+    /// suite on third-party rigs and CMU clips from ../shared/data.
+    #[arg(long, value_enum, default_value = "paper")]
+    suite: Suite,
+    /// Mocap suite: write the per-scenario measures of viswarp's controller (and every
+    /// mode's under "modes") to this JSON file.
+    #[arg(long)]
+    json: Option<std::path::PathBuf>,
+    /// Mocap suite: plot the first chosen scenario's feature curves to this PNG.
+    #[arg(long)]
+    plot: Option<std::path::PathBuf>,
+    /// Mocap suite: the shared data directory (default $VISWARP_SHARED_DATA, else
+    /// ../shared/data beside the workspace).
+    #[arg(long)]
+    data: Option<std::path::PathBuf>,
 }
 
-const MODES: [Mode; 3] = [Mode::None, Mode::SfAdaptation, Mode::Viswarp];
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum Suite {
+    Paper,
+    Mocap,
+}
+
+const MODES: [Mode; 4] = [Mode::None, Mode::SfAdaptation, Mode::Paper, Mode::Viswarp];
 
 /// What is requested of a reported feature, in words, with its mean value where the
 /// words do not give it.
@@ -136,6 +163,16 @@ fn csv_rows(out: &mut String, s: &Scenario, r: &ScenarioRun) {
 
 fn main() -> Result<()> {
     let args = Args::parse();
+    if args.suite == Suite::Mocap {
+        return mocap_suite::run(&mocap_suite::Options {
+            only: &args.only,
+            raster: args.raster,
+            csv: args.csv.as_deref(),
+            json: args.json.as_deref(),
+            plot: args.plot.as_deref(),
+            data: args.data.as_deref(),
+        });
+    }
     let all = scenarios::all();
     for id in &args.only {
         if !all.iter().any(|s| s.id == id) {
@@ -156,8 +193,10 @@ fn main() -> Result<()> {
         "requested",
         "unwarped",
         "SF_adaptation",
+        "paper",
         "viswarp",
         "closed SF",
+        "closed paper",
         "closed viswarp",
         "viswarp ≥ ½ of it from",
     ]
@@ -166,7 +205,7 @@ fn main() -> Result<()> {
     let mut csv = String::from(
         "scenario,mode,frame,clip_time_s,feature,warped,warped_pixels,unwarped,unwarped_pixels,requested,omega\n",
     );
-    let mut seconds = [0.0f64; 3];
+    let mut seconds = [0.0f64; 4];
     for s in chosen {
         let runs: Vec<ScenarioRun> = MODES
             .iter()
@@ -179,13 +218,13 @@ fn main() -> Result<()> {
             seconds[k] += r.run.seconds;
             csv_rows(&mut csv, s, r);
         }
-        let raster = runs[2].camera.width;
+        let raster = runs[3].camera.width;
         eprintln!(
             "{}: {} frames at {raster}² in {:.1} s (viswarp)",
-            s.id, s.frames, runs[2].run.seconds
+            s.id, s.frames, runs[3].run.seconds
         );
         for k in 0..s.reports.len() {
-            let [none, sf, vw] = [0, 1, 2].map(|m| &runs[m].summaries[k]);
+            let [none, sf, paper, vw] = [0, 1, 2, 3].map(|m| &runs[m].summaries[k]);
             rows.push(vec![
                 if k == 0 {
                     s.id.to_string()
@@ -202,8 +241,10 @@ fn main() -> Result<()> {
                 requested(vw),
                 value(none, false),
                 value(sf, true),
+                value(paper, true),
                 value(vw, true),
                 closed(sf),
+                closed(paper),
                 closed(vw),
                 vw.holds_from.map_or("—".into(), |f| format!("frame {f}")),
             ]);
@@ -214,8 +255,8 @@ fn main() -> Result<()> {
         "\nMeans over the frames shown (centroids: frames where the part is seen), measured \
          on the returned pose by independent evaluations; closed = (mode − unwarped) / \
          (requested − unwarped), > 100% is beyond the requested value; \"≥ ½ of it from\": \
-         the first frame from which viswarp keeps at least half its mean change. Wall time: unwarped {:.1} s, SF_adaptation {:.1} s, viswarp {:.1} s.",
-        seconds[0], seconds[1], seconds[2]
+         the first frame from which viswarp keeps at least half its mean change. Wall time: unwarped {:.1} s, SF_adaptation {:.1} s, paper {:.1} s, viswarp {:.1} s.",
+        seconds[0], seconds[1], seconds[2], seconds[3]
     );
     if let Some(path) = &args.csv {
         std::fs::write(path, csv).with_context(|| format!("writing {}", path.display()))?;

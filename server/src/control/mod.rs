@@ -41,14 +41,16 @@
 //!
 //! All outputs are finite whenever the inputs are; singular or all-zero Jacobians give
 //! Δω = the null-space term only.
+mod merit;
 mod params;
-mod session;
 mod solve;
 mod target;
 
+pub use merit::{backtrack, objective, residual, Merit};
 pub use params::ControllerParams;
-pub use session::{FrameResult, FrameTimes, Mode, SessionConfig, TargetFeature, WarpSession};
-pub use solve::{jacobian, step, Diagnostics, StepInput, StepOutput, UnitLimits};
+pub use solve::{
+    jacobian, jacobian_per_unit, step, Diagnostics, StepInput, StepOutput, UnitLimits,
+};
 pub use target::{Target, TargetKind};
 
 /// The 2W perturbed warp vectors of one step, in the order the Jacobian expects:

@@ -43,6 +43,9 @@ pub struct StepInput<'a> {
     /// W entries, in ω order.
     pub limits: &'a [UnitLimits],
     pub params: &'a ControllerParams,
+    /// Per-unit finite-difference steps h_k (W values) the perturbations used, in
+    /// place of `params.h_rad`: `J[q][k]` = (s_plus − s_minus) / (2 h_k).
+    pub unit_h: Option<&'a [f64]>,
 }
 
 /// Per-iteration diagnostics (proto `Diagnostics`, without the iteration count).
@@ -89,6 +92,13 @@ pub fn jacobian(s_plus: &[f64], s_minus: &[f64], q: usize, w: usize, h: f64) -> 
     DMatrix::from_fn(q, w, |i, k| (s_plus[k * q + i] - s_minus[k * q + i]) * inv)
 }
 
+/// [`jacobian`] with one step h_k per unit (`h.len()` = W): column k is divided by 2h_k.
+pub fn jacobian_per_unit(s_plus: &[f64], s_minus: &[f64], q: usize, h: &[f64]) -> DMatrix<f64> {
+    DMatrix::from_fn(q, h.len(), |i, k| {
+        (s_plus[k * q + i] - s_minus[k * q + i]) / (2.0 * h[k])
+    })
+}
+
 fn all_finite(field: &str, values: &[f64]) -> Result<(), EngineError> {
     match values.iter().position(|v| !v.is_finite()) {
         None => Ok(()),
@@ -130,6 +140,15 @@ fn validate(input: &StepInput) -> Result<(usize, usize), EngineError> {
     check_len("s", input.s.len(), q, "one per target")?;
     check_len("s_plus", input.s_plus.len(), w * q, "W × Q")?;
     check_len("s_minus", input.s_minus.len(), w * q, "W × Q")?;
+    if let Some(h) = input.unit_h {
+        check_len("unit_h", h.len(), w, "one step per unit")?;
+        if let Some(k) = h.iter().position(|h| !(h.is_finite() && *h > 0.0)) {
+            return Err(EngineError::invalid(
+                format!("unit_h[{k}]"),
+                format!("must be finite and > 0, got {}", h[k]),
+            ));
+        }
+    }
     if let Some(u) = input.s_unwarped {
         check_len("s_unwarped", u.len(), q, "one per target")?;
         all_finite("s_unwarped", u)?;
@@ -174,7 +193,10 @@ pub fn step(input: &StepInput) -> Result<StepOutput, EngineError> {
     let (q, w) = validate(input)?;
     let p = input.params;
 
-    let jac = jacobian(input.s_plus, input.s_minus, q, w, p.h_rad);
+    let jac = match input.unit_h {
+        Some(h) => jacobian_per_unit(input.s_plus, input.s_minus, q, h),
+        None => jacobian(input.s_plus, input.s_minus, q, w, p.h_rad),
+    };
     if jac.iter().any(|v| !v.is_finite()) {
         return Err(EngineError::invalid(
             "s_plus",

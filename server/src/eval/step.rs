@@ -326,6 +326,9 @@ pub struct StepRequest<'a> {
     pub omega: &'a [f64],
     /// Finite-difference step h, radians.
     pub h: f64,
+    /// Per-unit steps h_k (one per unit, each finite and > 0) replacing `h`, so the
+    /// perturbations are ω ± h_k e_k.
+    pub unit_h: Option<&'a [f64]>,
     pub camera: &'a Camera,
     pub queries: &'a [FeatureQuery],
     /// The previous frame's final mask (one part id per pixel), for motion coverage.
@@ -718,6 +721,20 @@ fn validate(req: &StepRequest) -> Result<()> {
             format!("must be finite and > 0, got {}", req.h),
         ));
     }
+    if let Some(hs) = req.unit_h {
+        if hs.len() != req.units.len() {
+            return Err(EngineError::invalid(
+                "unit_h",
+                format!("{} steps for {} units", hs.len(), req.units.len()),
+            ));
+        }
+        if let Some(k) = hs.iter().position(|h| !(h.is_finite() && *h > 0.0)) {
+            return Err(EngineError::invalid(
+                format!("unit_h[{k}]"),
+                format!("must be finite and > 0, got {}", hs[k]),
+            ));
+        }
+    }
     if let Some(p) = req.previous {
         if p.len() != req.camera.pixel_count() {
             return Err(EngineError::invalid(
@@ -1002,7 +1019,8 @@ fn perturb(
     let t0 = Instant::now();
 
     // Pose: the unit's joints and everything after them in the skeleton's order.
-    s.omega[k] = req.omega[k] + sign * req.h;
+    let h = req.unit_h.map_or(req.h, |hs| hs[k]);
+    s.omega[k] = req.omega[k] + sign * h;
     apply_units(req.animation, req.units, &s.omega, &mut s.locals);
     s.omega[k] = req.omega[k];
     let skel = &scene.character.skeleton;

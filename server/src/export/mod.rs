@@ -9,7 +9,7 @@
 //! ([`crate::scene::import::import_gltf`], [`crate::scene::bvh::parse_bvh`]).
 //!
 //! A pose is the local transform of every joint, skeleton order (as
-//! [`crate::control::FrameResult::warped`]); a pose shorter than the skeleton leaves
+//! [`crate::session::FrameResult::warped`]); a pose shorter than the skeleton leaves
 //! the missing joints at rest, and non-finite values are written as the rest value.
 pub mod bvh;
 pub mod gltf;

@@ -24,6 +24,23 @@ pub enum FeatureKind {
     CentroidY,
 }
 
+impl FeatureKind {
+    /// How much one pixel changes the feature on a `width` × `height` raster: a pixel
+    /// more or less for coverages, a column for `h_extension` and `centroid_x`, a row
+    /// for `v_extension` and `centroid_y`. `None` for visibility (its denominator is
+    /// the part's own projected area).
+    pub fn pixel_worth(self, width: u32, height: u32) -> Option<f64> {
+        match self {
+            FeatureKind::Coverage | FeatureKind::MotionCoverage => {
+                Some(1.0 / (width as f64 * height as f64))
+            }
+            FeatureKind::HExtension | FeatureKind::CentroidX => Some(1.0 / width as f64),
+            FeatureKind::VExtension | FeatureKind::CentroidY => Some(1.0 / height as f64),
+            FeatureKind::Visibility => None,
+        }
+    }
+}
+
 /// What a feature reads.
 pub struct FeatureInput<'a> {
     pub samples: &'a SampleBuffer,

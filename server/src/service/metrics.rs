@@ -17,7 +17,7 @@
 //! and brings no HTTP stack of its own: the endpoint below is a few lines of the hyper
 //! the gRPC server already links.
 use super::state::State;
-use crate::control::FrameTimes;
+use crate::session::FrameTimes;
 use bytes::Bytes;
 use http::{header, Method, Request, Response, StatusCode};
 use http_body_util::Full;

@@ -1,10 +1,10 @@
 //! Shared server state (mini-redis's `db`): the asset library, the scenes, and the
 //! semaphore that bounds concurrent evaluations.
 use super::convert::ResolvedFeature;
-use crate::control::WarpSession;
 use crate::error::{EngineError, Result};
 use crate::scene::library::AssetLibrary;
 use crate::scene::Scene;
+use crate::session::WarpSession;
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, RwLock};

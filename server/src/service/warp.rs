@@ -7,9 +7,7 @@
 use super::convert::{self, ResolvedFeature};
 use super::perception::{camera_or_default, run_blocking, with_changes};
 use super::state::{SessionSlot, State};
-use crate::control::{
-    ControllerParams, Mode, SessionConfig, Target, TargetFeature, TargetKind, WarpSession,
-};
+use crate::control::{ControllerParams, Target, TargetKind};
 use crate::error::{EngineError, Result};
 use crate::eval::evaluate;
 use crate::rig::{
@@ -17,6 +15,7 @@ use crate::rig::{
 };
 use crate::scene::library::AssetRecord;
 use crate::scene::{clip_asset_roles, retarget_asset_clip, Scene};
+use crate::session::{Mode, SessionConfig, TargetFeature, WarpSession};
 use crate::trace::Camera;
 use glam::{Quat, Vec3};
 use std::pin::Pin;
@@ -220,6 +219,7 @@ fn params(p: Option<&pb::ControllerParams>) -> Result<(ControllerParams, Mode)> 
         Ok(pb::ControllerMode::Unspecified | pb::ControllerMode::Viswarp) => Mode::Viswarp,
         Ok(pb::ControllerMode::None) => Mode::None,
         Ok(pb::ControllerMode::SfAdaptation) => Mode::SfAdaptation,
+        Ok(pb::ControllerMode::Paper) => Mode::Paper,
         Err(_) => {
             return Err(EngineError::invalid(
                 "controller.mode",
@@ -585,6 +585,7 @@ fn prepare(state: &State, c: &pb::WarpConfig) -> Result<Prepared> {
                 Mode::None => pb::ControllerMode::None,
                 Mode::SfAdaptation => pb::ControllerMode::SfAdaptation,
                 Mode::Viswarp => pb::ControllerMode::Viswarp,
+                Mode::Paper => pb::ControllerMode::Paper,
             } as i32,
         }),
         idle_timeout_s: idle.as_secs_f32(),

@@ -95,6 +95,7 @@ impl Plant {
             omega,
             limits,
             params,
+            unit_h: None,
         })
         .expect("valid step")
     }
@@ -384,6 +385,7 @@ fn control_singular_jacobian_gives_only_null_space_term() {
             omega: &omega,
             limits: &lims,
             params: &params,
+            unit_h: None,
         })
         .unwrap();
         let d = &out.diagnostics;
@@ -629,6 +631,7 @@ fn control_rejects_bad_input() {
         omega: &omega,
         limits: &lims,
         params: &d,
+        unit_h: None,
     };
     assert!(step(&base).is_ok());
     let run = |input: StepInput| field_of(step(&input).unwrap_err());

@@ -8,7 +8,7 @@
 //!
 //! Rasters are 64² or 96², at most 20 frames per scenario.
 use std::sync::OnceLock;
-use viswarp_server::control::{ControllerParams, Mode, SessionConfig, TargetKind, WarpSession};
+use viswarp_server::control::{ControllerParams, TargetKind};
 use viswarp_server::features::FeatureKind::{Coverage, HExtension};
 use viswarp_server::rig::Transform;
 use viswarp_server::scenarios::{
@@ -18,6 +18,7 @@ use viswarp_server::scenarios::{
 use viswarp_server::scene::library::AssetLibrary;
 use viswarp_server::scene::roles::Side::Right;
 use viswarp_server::scene::Scene;
+use viswarp_server::session::{Mode, SessionConfig, WarpSession};
 use viswarp_server::trace::Camera;
 
 fn scenes() -> &'static [Scene] {

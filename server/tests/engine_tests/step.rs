@@ -115,6 +115,7 @@ fn check(
             units: &units,
             omega: &omega,
             h,
+            unit_h: None,
             camera: cam,
             queries: &q,
             previous: Some(&previous),
@@ -289,6 +290,7 @@ fn step_rejects_bad_input_with_the_field() {
         units: &units,
         omega: &omega,
         h: 0.05,
+        unit_h: None,
         camera: &cam,
         queries: &q,
         previous: None,
@@ -358,9 +360,8 @@ fn step_rejects_bad_input_with_the_field() {
 
 #[test]
 fn fast_and_naive_sessions_warp_identically_frame_by_frame() {
-    use viswarp_server::control::{
-        ControllerParams, Mode, SessionConfig, Target, TargetFeature, TargetKind, WarpSession,
-    };
+    use viswarp_server::control::{ControllerParams, Target, TargetKind};
+    use viswarp_server::session::{Mode, SessionConfig, TargetFeature, WarpSession};
     let sc = scene("pillar");
     let units = standard_units(&sc.character.skeleton, sc.roles.as_ref().unwrap()).unwrap();
     let target = |kind, parts: &[&str], t| TargetFeature {
@@ -468,6 +469,7 @@ fn one_evaluator_follows_a_moved_occluder_and_a_moved_camera() {
                 units: &units,
                 omega: &omega,
                 h: 0.05,
+                unit_h: None,
                 camera: cam,
                 queries: &q,
                 previous: None,
@@ -514,6 +516,7 @@ fn a_playing_clip_rebuilds_the_template_rarely() {
             units: &units,
             omega: &omega,
             h: 0.02,
+            unit_h: None,
             camera: &cam,
             queries: &q,
             previous: None,

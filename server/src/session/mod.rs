@@ -5,7 +5,10 @@
 //! the scene. Leaves: ω, the warped pose θ = m(t) + Σ ω_k u_k, s, s*, diagnostics and
 //! per-stage timings. A frame's 2W + 1 evaluations (plus s(m(t)) when a target is
 //! relative) are independent and run in parallel with rayon.
-use super::{step, ControllerParams, Diagnostics, StepInput, Target, UnitLimits};
+mod image_motion;
+mod search;
+
+use crate::control::{step, ControllerParams, Diagnostics, StepInput, Target, UnitLimits};
 use crate::error::{EngineError, Result};
 use crate::eval::{evaluate, FeatureQuery, StepEvaluator, StepRequest};
 use crate::features::FeatureKind;
@@ -18,15 +21,27 @@ use std::time::Instant;
 /// What the controller does with a frame.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Mode {
-    /// The visual-servoing controller.
+    /// viswarp's controller ([`search`]): per-unit finite-difference steps sized to
+    /// the parts' image motion, a silhouette gradient for rows no finite difference
+    /// reaches, and accept-or-backtrack on the measured targets.
     #[default]
     Viswarp,
+    /// The paper's loop: `iterations_per_frame` damped-least-squares steps with
+    /// J by central differences of `h_rad`, each kept unmeasured.
+    Paper,
     /// Measure only: ω stays 0.
     None,
     /// The paper's §5 baseline: turn the character's root about the vertical toward the
     /// observer (at most `max_step_rad` per frame); units and targets steer nothing, the
     /// targets' features are only measured. ω holds one value, the yaw.
     SfAdaptation,
+}
+
+impl Mode {
+    /// Whether the mode steers the units (and so needs at least one).
+    pub fn steers_units(self) -> bool {
+        matches!(self, Mode::Viswarp | Mode::Paper)
+    }
 }
 
 /// A feature with its target.
@@ -101,6 +116,9 @@ pub struct WarpSession {
     previous: Option<Vec<PartId>>,
     /// The fast, exact path for a step's 2W + 1 evaluations.
     evaluator: StepEvaluator,
+    /// Single poses (line-search candidates, the unwarped pose): a step evaluator with
+    /// no units, so it keeps its own environment cache and BVH template.
+    probe: StepEvaluator,
     /// Evaluate every pose of a step in full instead (for benchmarks and checks).
     naive: bool,
 }
@@ -108,7 +126,7 @@ pub struct WarpSession {
 impl WarpSession {
     pub fn new(config: SessionConfig) -> Result<WarpSession> {
         config.params.validate()?;
-        if config.units.is_empty() && config.mode == Mode::Viswarp {
+        if config.units.is_empty() && config.mode.steers_units() {
             return Err(EngineError::invalid(
                 "config.units",
                 "a session needs at least one warping unit",
@@ -143,6 +161,7 @@ impl WarpSession {
             previous: None,
             config,
             evaluator: StepEvaluator::new(),
+            probe: StepEvaluator::new(),
             naive: false,
         })
     }
@@ -174,9 +193,20 @@ impl WarpSession {
         m: &[Transform],
         camera: &Camera,
     ) -> Result<FrameResult> {
-        if self.config.mode == Mode::SfAdaptation {
-            return self.sf_frame(scene, m, camera);
+        match self.config.mode {
+            Mode::SfAdaptation => self.sf_frame(scene, m, camera),
+            Mode::Viswarp => self.search_frame(scene, m, camera),
+            Mode::Paper | Mode::None => self.paper_frame(scene, m, camera),
         }
+    }
+
+    /// The paper's loop (or, in `Mode::None`, one measurement at ω = 0).
+    fn paper_frame(
+        &mut self,
+        scene: &Scene,
+        m: &[Transform],
+        camera: &Camera,
+    ) -> Result<FrameResult> {
         let t0 = Instant::now();
         let queries: Vec<FeatureQuery> = self.config.targets.iter().map(|t| t.query).collect();
         let targets: Vec<Target> = self.config.targets.iter().map(|t| t.target).collect();
@@ -199,7 +229,7 @@ impl WarpSession {
         for it in 0..iterations {
             // Evaluation 0: θ; 1..=2W: θ ± h e_k; last: m(t) when needed (first iteration only).
             let want_unwarped = needs_unwarped && it == 0;
-            let control = self.config.mode == Mode::Viswarp;
+            let control = self.config.mode == Mode::Paper;
             let n = 1 + if control { 2 * w } else { 0 } + want_unwarped as usize;
             let te = Instant::now();
             let previous = self.previous.as_deref();
@@ -210,6 +240,7 @@ impl WarpSession {
                     units: &self.config.units,
                     omega: &self.omega,
                     h,
+                    unit_h: None,
                     camera,
                     queries: &queries,
                     previous,
@@ -310,6 +341,7 @@ impl WarpSession {
                 omega: &self.omega,
                 limits: &self.limits,
                 params: &self.config.params,
+                unit_h: None,
             })?;
             times.solve_ms += ts.elapsed().as_secs_f64() * 1e3;
             self.omega = out.omega;

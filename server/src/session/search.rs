@@ -1,0 +1,450 @@
+//! viswarp's controller (`Mode::Viswarp`): the paper's damped-least-squares step made
+//! to hold on real rigs, real motion capture and thin or total occlusion.
+//!
+//! Enters: the session's units, targets, parameters and ω, the animation pose m(t),
+//! the camera and the scene. Leaves: the frame's [`FrameResult`], its ω the best pose
+//! the frame measured. Per Jacobian iteration (`iterations_per_frame`, default 1):
+//!
+//! 1. **Steps sized to the image.** Each unit's finite-difference step h_k moves the
+//!    controlled parts' points by about [`image_motion::STEP_PIXELS`] in the image
+//!    (never below `h_rad`, never above 0.2 rad): a 0.02 rad step that moves a hand by
+//!    a third of a pixel measures quantisation, not a gradient.
+//! 2. **A gradient for what no finite difference reaches.** A row of J that no unit's
+//!    perturbation changes by half a pixel's worth, while its target asks for a change
+//!    of a coverage or extension, is replaced by the derivative of a surrogate: the
+//!    mean distance of the part's projected points to the occluder's silhouette
+//!    ([`image_motion::SilhouetteField`]; toward uncovered pixels to reveal, toward
+//!    covered ones to hide), scaled to feature units by the part's projected size.
+//! 3. **The paper's law** ([`crate::control::step`]) on that J.
+//! 4. **Accept or backtrack.** The full step, then half of it, is evaluated; the first
+//!    that [`Merit::improves_on`] the pose the frame holds is kept. While it pays, a
+//!    chord step (same J, the new s) follows. When the warped pose measures worse than
+//!    the unwarped one, a step toward ω = 0 (at most `max_step_rad`) is a candidate too.
+//!    At most [`LINE_SEARCH_EVALUATIONS`] candidates per iteration; a frame never returns
+//!    a pose that measures worse for the targets than ω did when the frame began.
+//!
+//! Every candidate is evaluated in full (the probe evaluator), so the s reported is the
+//! measured s of the returned pose.
+use super::image_motion::{unit_steps, Kinematics, PartPoints, SilhouetteField};
+use super::{FrameResult, FrameTimes, WarpSession};
+use crate::control::{backtrack, step, Diagnostics, Merit, StepInput, Target};
+use crate::error::Result;
+use crate::eval::{evaluate, FeatureQuery, StepRequest};
+use crate::features::FeatureKind;
+use crate::rig::{apply_units, Transform};
+use crate::scene::Scene;
+use crate::trace::Camera;
+use std::time::Instant;
+
+/// Candidate evaluations per Jacobian iteration (full step, half step, chord or
+/// toward-zero steps).
+pub const LINE_SEARCH_EVALUATIONS: usize = 3;
+
+/// One measured pose.
+#[derive(Clone, Debug)]
+struct Measured {
+    omega: Vec<f64>,
+    s: Vec<f64>,
+    pixels: Vec<u64>,
+    merit: Merit,
+}
+
+/// A J row replaced by the silhouette surrogate.
+struct SurrogateRow {
+    target: usize,
+    field: SilhouetteField,
+}
+
+impl WarpSession {
+    /// One pose θ = m(t) + Σ ω_k u_k measured by the probe evaluator.
+    fn probe_values(
+        &mut self,
+        scene: &Scene,
+        pose: &[Transform],
+        camera: &Camera,
+        queries: &[FeatureQuery],
+        times: &mut FrameTimes,
+        rays: &mut (u64, u64),
+    ) -> Result<(Vec<f64>, Vec<u64>)> {
+        if self.naive {
+            let e = evaluate(scene, pose, camera, queries, self.previous.as_deref());
+            times.add_evaluation(&e.times);
+            times.evaluations += 1;
+            rays.0 += e.stats.primary_rays;
+            rays.1 += e.stats.shadow_rays;
+            return Ok((
+                e.values.iter().map(|v| v.value).collect(),
+                e.values.iter().map(|v| v.perceived_pixels).collect(),
+            ));
+        }
+        let v = self.probe.evaluate(&StepRequest {
+            scene,
+            animation: pose,
+            units: &[],
+            omega: &[],
+            h: 1.0,
+            unit_h: None,
+            camera,
+            queries,
+            previous: self.previous.as_deref(),
+        })?;
+        times.add_evaluation(&v.times.reference);
+        times.evaluations += 1;
+        rays.0 += v.stats.primary_rays;
+        rays.1 += v.stats.shadow_rays;
+        Ok((
+            v.center.iter().map(|o| o.value).collect(),
+            v.center.iter().map(|o| o.perceived_pixels).collect(),
+        ))
+    }
+
+    /// s(θ) and the 2W perturbations s(θ ± h_k e_k).
+    #[allow(clippy::type_complexity)]
+    fn perturbation_values(
+        &mut self,
+        scene: &Scene,
+        m: &[Transform],
+        camera: &Camera,
+        queries: &[FeatureQuery],
+        unit_h: &[f64],
+        times: &mut FrameTimes,
+        rays: &mut (u64, u64),
+    ) -> Result<(Vec<f64>, Vec<u64>, Vec<f64>, Vec<f64>)> {
+        let w = self.config.units.len();
+        let q = queries.len();
+        if self.naive {
+            let mut pose = m.to_vec();
+            apply_units(m, &self.config.units, &self.omega, &mut pose);
+            let (s, px) = self.probe_values(scene, &pose, camera, queries, times, rays)?;
+            let (mut s_plus, mut s_minus) = (vec![0.0; w * q], vec![0.0; w * q]);
+            for k in 0..w {
+                for (sign, out) in [(1.0, &mut s_plus), (-1.0, &mut s_minus)] {
+                    let mut o = self.omega.clone();
+                    o[k] += sign * unit_h[k];
+                    apply_units(m, &self.config.units, &o, &mut pose);
+                    let e = evaluate(scene, &pose, camera, queries, self.previous.as_deref());
+                    times.add_evaluation(&e.times);
+                    times.evaluations += 1;
+                    rays.0 += e.stats.primary_rays;
+                    rays.1 += e.stats.shadow_rays;
+                    for (j, v) in e.values.iter().enumerate() {
+                        out[k * q + j] = v.value;
+                    }
+                }
+            }
+            return Ok((s, px, s_plus, s_minus));
+        }
+        let v = self.evaluator.evaluate(&StepRequest {
+            scene,
+            animation: m,
+            units: &self.config.units,
+            omega: &self.omega,
+            h: self.config.params.h_rad,
+            unit_h: Some(unit_h),
+            camera,
+            queries,
+            previous: self.previous.as_deref(),
+        })?;
+        times.add_evaluation(&v.times.reference);
+        times.add_evaluation(&v.times.perturbations);
+        times.evaluations += 1 + 2 * w as u32;
+        rays.0 += v.stats.primary_rays;
+        rays.1 += v.stats.shadow_rays;
+        Ok((
+            v.center.iter().map(|o| o.value).collect(),
+            v.center.iter().map(|o| o.perceived_pixels).collect(),
+            v.s_plus,
+            v.s_minus,
+        ))
+    }
+
+    /// `Mode::Viswarp`'s frame (see the module docs).
+    pub(super) fn search_frame(
+        &mut self,
+        scene: &Scene,
+        m: &[Transform],
+        camera: &Camera,
+    ) -> Result<FrameResult> {
+        let t0 = Instant::now();
+        let queries: Vec<FeatureQuery> = self.config.targets.iter().map(|t| t.query).collect();
+        let targets: Vec<Target> = self.config.targets.iter().map(|t| t.target).collect();
+        let params = self.config.params;
+        let (w, q) = (self.config.units.len(), queries.len());
+        let start = self.omega.clone();
+        let mut times = FrameTimes::default();
+        let mut rays = (0u64, 0u64);
+        let units = self.config.units.clone();
+        let limits = self.limits.clone();
+
+        // s(m(t)): for relative targets, for the report, and as the yardstick of the
+        // toward-zero candidate.
+        let te = Instant::now();
+        let (unwarped, unwarped_px) =
+            self.probe_values(scene, m, camera, &queries, &mut times, &mut rays)?;
+        times.evaluations_ms += te.elapsed().as_secs_f64() * 1e3;
+
+        let masks: Vec<_> = queries.iter().map(|q| q.mask).collect();
+        let parts = PartPoints::new(scene, &masks);
+        let mut kin = Kinematics::new(scene, m, &units);
+        let (width, height) = (camera.width, camera.height);
+        let mut pose = m.to_vec();
+        let mut last: Option<(Vec<f64>, Diagnostics)> = None;
+        let mut best: Option<Measured> = None;
+        let iterations = params.iterations_per_frame.max(1);
+        for _ in 0..iterations {
+            // 1. Steps sized to the image.
+            let speeds = kin.image_speeds(&self.omega, &parts, q, camera);
+            let unit_h = unit_steps(&speeds, params.h_rad);
+
+            let te = Instant::now();
+            let (s0, px0, mut s_plus, mut s_minus) = self
+                .perturbation_values(scene, m, camera, &queries, &unit_h, &mut times, &mut rays)?;
+            times.evaluations_ms += te.elapsed().as_secs_f64() * 1e3;
+
+            let s_star: Vec<f64> = targets
+                .iter()
+                .enumerate()
+                .map(|(i, t)| t.resolve(Some(unwarped[i]), s0[i], params.ds_max))
+                .collect();
+
+            // 2. Surrogate rows.
+            let mut rows = Vec::new();
+            for (i, query) in queries.iter().enumerate() {
+                let e = s_star[i] - s0[i];
+                let reach = matches!(
+                    query.kind,
+                    FeatureKind::Coverage
+                        | FeatureKind::Visibility
+                        | FeatureKind::HExtension
+                        | FeatureKind::VExtension
+                );
+                if !reach || e == 0.0 || parts.is_empty(i) {
+                    continue;
+                }
+                let worth = query.kind.pixel_worth(width, height).unwrap_or(0.0);
+                let moved =
+                    (0..w).any(|k| (s_plus[k * q + i] - s_minus[k * q + i]).abs() > 0.5 * worth);
+                if moved {
+                    continue;
+                }
+                let pts = kin.projected(&self.omega, &parts, i, camera);
+                let world = kin.world(&self.omega, &parts, i);
+                let depth = world
+                    .iter()
+                    .map(|p| (*p - camera.position).length())
+                    .fold(f32::INFINITY, f32::min);
+                if let Some(field) = SilhouetteField::new(scene, camera, &pts, depth, e > 0.0) {
+                    let extent = extent(&pts).max(2.0);
+                    let kappa = match query.kind.pixel_worth(width, height) {
+                        Some(px) if query.kind == FeatureKind::Coverage => px * extent,
+                        Some(px) => px,
+                        None => 1.0 / extent,
+                    };
+                    let g0 = field.mean(&pts);
+                    let sign = if e > 0.0 { -1.0 } else { 1.0 };
+                    let mut o = self.omega.clone();
+                    for k in 0..w {
+                        for (dir, out) in [(1.0, &mut s_plus), (-1.0, &mut s_minus)] {
+                            o[k] = self.omega[k] + dir * unit_h[k];
+                            let g = field.mean(&kin.projected(&o, &parts, i, camera));
+                            out[k * q + i] = s0[i] + sign * kappa * (g - g0);
+                        }
+                        o[k] = self.omega[k];
+                    }
+                    rows.push(SurrogateRow { target: i, field });
+                }
+            }
+            let mut surrogate = |omega: &[f64]| -> f64 {
+                rows.iter()
+                    .map(|r| {
+                        r.field
+                            .mean(&kin.projected(omega, &parts, r.target, camera))
+                    })
+                    .sum()
+            };
+
+            let here = Measured {
+                merit: Merit::new(
+                    &targets,
+                    &s_star,
+                    &s0,
+                    surrogate(&self.omega),
+                    &self.omega,
+                    &limits,
+                ),
+                omega: self.omega.clone(),
+                s: s0.clone(),
+                pixels: px0,
+            };
+            let unwarped_merit =
+                Merit::new(&targets, &s_star, &unwarped, 0.0, &vec![0.0; w], &limits);
+
+            // 3. The paper's law on that J.
+            let ts = Instant::now();
+            let out = step(&StepInput {
+                s: &s0,
+                s_plus: &s_plus,
+                s_minus: &s_minus,
+                s_unwarped: Some(&unwarped),
+                targets: &targets,
+                omega: &self.omega,
+                limits: &limits,
+                params: &params,
+                unit_h: Some(&unit_h),
+            })?;
+            times.solve_ms += ts.elapsed().as_secs_f64() * 1e3;
+
+            // 4. Accept or backtrack.
+            let mut held = here;
+            let mut budget = LINE_SEARCH_EVALUATIONS;
+            let mut accepted = false;
+            let te = Instant::now();
+            for candidate in backtrack(&held.omega.clone(), &out.omega, 2) {
+                if budget == 0 {
+                    break;
+                }
+                budget -= 1;
+                apply_units(m, &units, &candidate, &mut pose);
+                let (s, px) =
+                    self.probe_values(scene, &pose, camera, &queries, &mut times, &mut rays)?;
+                let merit = Merit::new(
+                    &targets,
+                    &s_star,
+                    &s,
+                    surrogate(&candidate),
+                    &candidate,
+                    &limits,
+                );
+                if merit.improves_on(&held.merit) {
+                    held = Measured {
+                        omega: candidate,
+                        s,
+                        pixels: px,
+                        merit,
+                    };
+                    accepted = true;
+                    break;
+                }
+            }
+            // Chord steps: the same J from the accepted pose.
+            while accepted && budget > 0 {
+                let shift = |v: &[f64]| -> Vec<f64> {
+                    v.chunks(q)
+                        .flat_map(|row| {
+                            row.iter()
+                                .zip(&s0)
+                                .zip(&held.s)
+                                .map(|((x, a), b)| x - a + b)
+                        })
+                        .collect()
+                };
+                let (sp, sm) = (shift(&s_plus), shift(&s_minus));
+                let next = step(&StepInput {
+                    s: &held.s,
+                    s_plus: &sp,
+                    s_minus: &sm,
+                    s_unwarped: Some(&unwarped),
+                    targets: &targets,
+                    omega: &held.omega,
+                    limits: &limits,
+                    params: &params,
+                    unit_h: Some(&unit_h),
+                })?;
+                budget -= 1;
+                apply_units(m, &units, &next.omega, &mut pose);
+                let (s, px) =
+                    self.probe_values(scene, &pose, camera, &queries, &mut times, &mut rays)?;
+                let merit = Merit::new(
+                    &targets,
+                    &s_star,
+                    &s,
+                    surrogate(&next.omega),
+                    &next.omega,
+                    &limits,
+                );
+                if merit.improves_on(&held.merit) {
+                    held = Measured {
+                        omega: next.omega,
+                        s,
+                        pixels: px,
+                        merit,
+                    };
+                } else {
+                    accepted = false;
+                }
+            }
+            // Worse than no warp at all: step back toward ω = 0.
+            if budget > 0 && unwarped_merit.objective < held.merit.objective {
+                let max = held.omega.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+                if max > 0.0 {
+                    let f = (params.max_step_rad / max).min(1.0);
+                    let candidate: Vec<f64> = held.omega.iter().map(|x| x * (1.0 - f)).collect();
+                    apply_units(m, &units, &candidate, &mut pose);
+                    let (s, px) =
+                        self.probe_values(scene, &pose, camera, &queries, &mut times, &mut rays)?;
+                    let merit = Merit::new(
+                        &targets,
+                        &s_star,
+                        &s,
+                        surrogate(&candidate),
+                        &candidate,
+                        &limits,
+                    );
+                    if merit.improves_on(&held.merit) {
+                        held = Measured {
+                            omega: candidate,
+                            s,
+                            pixels: px,
+                            merit,
+                        };
+                    }
+                }
+            }
+            times.evaluations_ms += te.elapsed().as_secs_f64() * 1e3;
+            self.omega = held.omega.clone();
+            last = Some((out.s_star, out.diagnostics));
+            best = Some(held);
+        }
+        let best = best.expect("at least one iteration");
+        let (s_star, diagnostics) = last.expect("at least one iteration");
+        let mut warped = m.to_vec();
+        apply_units(m, &units, &self.omega, &mut warped);
+        if self.needs_motion_mask() {
+            let e = evaluate(scene, &warped, camera, &queries, None);
+            times.evaluations += 1;
+            self.previous = Some(e.samples.perceived_parts());
+        }
+        times.total_ms = t0.elapsed().as_secs_f64() * 1e3;
+        let report = self.config.report_unwarped || targets.iter().any(Target::needs_unwarped);
+        Ok(FrameResult {
+            delta_omega: self.omega.iter().zip(&start).map(|(a, b)| a - b).collect(),
+            omega: self.omega.clone(),
+            warped,
+            s: best.s,
+            perceived_pixels: best.pixels,
+            s_star,
+            unwarped: report.then_some(unwarped),
+            unwarped_pixels: report.then_some(unwarped_px),
+            diagnostics,
+            iterations,
+            times,
+            primary_rays: rays.0,
+            shadow_rays: rays.1,
+        })
+    }
+}
+
+/// The diagonal of the points' bounding box, pixels.
+fn extent(points: &[(f32, f32)]) -> f64 {
+    if points.is_empty() {
+        return 0.0;
+    }
+    let (mut lx, mut ly, mut hx, mut hy) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
+    for &(x, y) in points {
+        lx = lx.min(x);
+        ly = ly.min(y);
+        hx = hx.max(x);
+        hy = hy.max(y);
+    }
+    ((hx - lx) as f64).hypot((hy - ly) as f64)
+}
