@@ -286,10 +286,12 @@ fn load_reports_latency_and_errors_as_json() {
         lat["max"].as_f64().unwrap(),
     );
     assert!(0.0 < p50 && p50 <= p99 && p99 <= max, "{lat}");
-    assert_eq!(
-        v["evaluations_per_frame"].as_f64().unwrap(),
-        12.0,
-        "2·5 + 1 + the unwarped reference"
+    // The default controller: the unwarped reference, 2·5 + 1 for J, then at most 3
+    // line-search candidates.
+    let evals = v["evaluations_per_frame"].as_f64().unwrap();
+    assert!(
+        (12.0..=15.0).contains(&evals),
+        "{evals} evaluations per frame"
     );
     assert_eq!(v["raster"], serde_json::json!([32, 32]));
 

@@ -227,6 +227,8 @@ pub struct MocapScenario {
     pub raster: u32,
 }
 
+// One row of the suite's table, in column order.
+#[allow(clippy::too_many_arguments)]
 const fn sc(
     id: &'static str,
     character: Character,

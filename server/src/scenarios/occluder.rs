@@ -167,10 +167,10 @@ pub fn glb(kind: Occluder, p: &Placement) -> Option<Vec<u8>> {
         ]
     });
     let mut json = serde_json::to_vec(&json).expect("serialisable");
-    while json.len() % 4 != 0 {
+    while !json.len().is_multiple_of(4) {
         json.push(b' ');
     }
-    while bin.len() % 4 != 0 {
+    while !bin.len().is_multiple_of(4) {
         bin.push(0);
     }
     let total = 12 + 8 + json.len() + 8 + bin.len();

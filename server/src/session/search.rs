@@ -99,7 +99,7 @@ impl WarpSession {
     }
 
     /// s(θ) and the 2W perturbations s(θ ± h_k e_k).
-    #[allow(clippy::type_complexity)]
+    #[allow(clippy::type_complexity, clippy::too_many_arguments)]
     fn perturbation_values(
         &mut self,
         scene: &Scene,
@@ -254,12 +254,10 @@ impl WarpSession {
                     rows.push(SurrogateRow { target: i, field });
                 }
             }
-            let mut surrogate = |omega: &[f64]| -> f64 {
+            let (kin, parts, rows) = (&mut kin, &parts, &rows);
+            let mut surrogate = move |omega: &[f64]| -> f64 {
                 rows.iter()
-                    .map(|r| {
-                        r.field
-                            .mean(&kin.projected(omega, &parts, r.target, camera))
-                    })
+                    .map(|r| r.field.mean(&kin.projected(omega, parts, r.target, camera)))
                     .sum()
             };
 
@@ -297,16 +295,16 @@ impl WarpSession {
             // 4. Accept or backtrack.
             let mut held = here;
             let mut budget = LINE_SEARCH_EVALUATIONS;
-            let mut accepted = false;
             let te = Instant::now();
-            for candidate in backtrack(&held.omega.clone(), &out.omega, 2) {
-                if budget == 0 {
-                    break;
-                }
-                budget -= 1;
+            // Measures a candidate and keeps it if it improves on the held pose.
+            let mut tried = |session: &mut WarpSession,
+                             held: &mut Measured,
+                             candidate: Vec<f64>,
+                             surrogate: &mut dyn FnMut(&[f64]) -> f64|
+             -> Result<bool> {
                 apply_units(m, &units, &candidate, &mut pose);
                 let (s, px) =
-                    self.probe_values(scene, &pose, camera, &queries, &mut times, &mut rays)?;
+                    session.probe_values(scene, &pose, camera, &queries, &mut times, &mut rays)?;
                 let merit = Merit::new(
                     &targets,
                     &s_star,
@@ -315,18 +313,42 @@ impl WarpSession {
                     &candidate,
                     &limits,
                 );
-                if merit.improves_on(&held.merit) {
-                    held = Measured {
+                let better = merit.improves_on(&held.merit);
+                if better {
+                    *held = Measured {
                         omega: candidate,
                         s,
                         pixels: px,
                         merit,
                     };
-                    accepted = true;
-                    break;
+                }
+                Ok(better)
+            };
+            // The warp hurts on this pose (the motion moved on): first step back toward
+            // ω = 0, by half of ω or max_step_rad, whichever is more.
+            let max = held.omega.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+            if unwarped_merit.objective < held.merit.objective && max > 0.0 {
+                let f = (params.max_step_rad / max).clamp(0.5, 1.0);
+                let candidate: Vec<f64> = held.omega.iter().map(|x| x * (1.0 - f)).collect();
+                budget -= 1;
+                tried(self, &mut held, candidate, &mut surrogate)?;
+            }
+            // The law's step from ω₀, then half of it; from a pose already moved toward
+            // zero, the chord step below instead.
+            let mut accepted = held.omega != self.omega;
+            if !accepted {
+                for candidate in backtrack(&self.omega, &out.omega, 2) {
+                    if budget == 0 {
+                        break;
+                    }
+                    budget -= 1;
+                    if tried(self, &mut held, candidate, &mut surrogate)? {
+                        accepted = true;
+                        break;
+                    }
                 }
             }
-            // Chord steps: the same J from the accepted pose.
+            // Chord steps: the same J from the held pose, while they pay.
             while accepted && budget > 0 {
                 let shift = |v: &[f64]| -> Vec<f64> {
                     v.chunks(q)
@@ -351,54 +373,7 @@ impl WarpSession {
                     unit_h: Some(&unit_h),
                 })?;
                 budget -= 1;
-                apply_units(m, &units, &next.omega, &mut pose);
-                let (s, px) =
-                    self.probe_values(scene, &pose, camera, &queries, &mut times, &mut rays)?;
-                let merit = Merit::new(
-                    &targets,
-                    &s_star,
-                    &s,
-                    surrogate(&next.omega),
-                    &next.omega,
-                    &limits,
-                );
-                if merit.improves_on(&held.merit) {
-                    held = Measured {
-                        omega: next.omega,
-                        s,
-                        pixels: px,
-                        merit,
-                    };
-                } else {
-                    accepted = false;
-                }
-            }
-            // Worse than no warp at all: step back toward ω = 0.
-            if budget > 0 && unwarped_merit.objective < held.merit.objective {
-                let max = held.omega.iter().fold(0.0f64, |a, x| a.max(x.abs()));
-                if max > 0.0 {
-                    let f = (params.max_step_rad / max).min(1.0);
-                    let candidate: Vec<f64> = held.omega.iter().map(|x| x * (1.0 - f)).collect();
-                    apply_units(m, &units, &candidate, &mut pose);
-                    let (s, px) =
-                        self.probe_values(scene, &pose, camera, &queries, &mut times, &mut rays)?;
-                    let merit = Merit::new(
-                        &targets,
-                        &s_star,
-                        &s,
-                        surrogate(&candidate),
-                        &candidate,
-                        &limits,
-                    );
-                    if merit.improves_on(&held.merit) {
-                        held = Measured {
-                            omega: candidate,
-                            s,
-                            pixels: px,
-                            merit,
-                        };
-                    }
-                }
+                accepted = tried(self, &mut held, next.omega, &mut surrogate)?;
             }
             times.evaluations_ms += te.elapsed().as_secs_f64() * 1e3;
             self.omega = held.omega.clone();

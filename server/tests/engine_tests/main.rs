@@ -7,6 +7,7 @@ mod export;
 mod features;
 mod import;
 mod malformed;
+mod mocap;
 mod retarget;
 mod roles;
 mod scenarios;

@@ -1138,7 +1138,8 @@ fn warp_session_raises_the_hand_behind_the_pillar_frame_by_frame() {
                 assert!(["upper_arm_r", "forearm_r"].contains(&jr.joint.as_str()), "{}", jr.joint);
             }
             let t = r.timings.as_ref().unwrap();
-            assert_eq!(t.evaluations, 1 + 2 * 5 + 1, "2W + 1 evaluations plus the unwarped reference");
+            // 2W + 1 for J, the unwarped reference, at most 3 line-search candidates.
+            assert!((12..=15).contains(&t.evaluations), "{} evaluations", t.evaluations);
             if k == 0 {
                 first_warped = Some(r.features[0].perceived_pixels);
             }
@@ -1338,7 +1339,9 @@ fn warp_clip_exports_a_valid_gltf_and_bvh() {
             }
         }
         let t = reply.timings.as_ref().unwrap();
-        assert_eq!(t.evaluations as usize, n * (1 + 2 * 5 + 1 + 1), "2W + 1, m(t) and the exported θ per frame");
+        // Per frame 2W + 1, m(t), at most 3 line-search candidates, and the exported θ.
+        let evals = t.evaluations as usize;
+        assert!((n * 13..=n * 16).contains(&evals), "{evals} evaluations for {n} frames");
 
         // The GLB imports, with the skeleton and the warped animation.
         let asset = import_gltf(&reply.gltf).expect("the GLB imports");

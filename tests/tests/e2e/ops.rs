@@ -333,12 +333,13 @@ fn metrics_count_rpcs_by_code_and_control_stages() {
         );
 
         // Evaluations: one for the good EstimateFeatures (the bad one never traced) and
-        // each frame's own count (2·5 probes + 1 for 5 units).
+        // each frame's own count (the default controller: the unwarped pose, 2·5 probes
+        // + 1 for 5 units, at most 3 line-search candidates).
         let frame_evals: u64 = results
             .iter()
             .map(|r| r.timings.as_ref().unwrap().evaluations as u64)
             .sum();
-        assert_eq!(frame_evals, 3 * 11);
+        assert!((3 * 12..=3 * 15).contains(&frame_evals), "{frame_evals}");
         assert_eq!(
             sample(&after, "viswarp_evaluations_total", &[]),
             Some(1.0 + frame_evals as f64)

@@ -71,6 +71,8 @@ fn targets_set_switches_a_running_session_from_maximize_to_minimize() {
                 h_rad: Some(0.06),
                 null_space_gain: Some(0.0),
                 iterations_per_frame: Some(2),
+                // The paper's loop reports s of its last iteration with s* = s ± ds_max.
+                mode: pb::ControllerMode::Paper as i32,
                 ..Default::default()
             }),
             report_unwarped: true,
