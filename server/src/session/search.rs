@@ -27,7 +27,9 @@
 //! measured s of the returned pose.
 use super::image_motion::{unit_steps, Kinematics, PartPoints, SilhouetteField};
 use super::{FrameResult, FrameTimes, WarpSession};
-use crate::control::{backtrack, step, Diagnostics, Merit, StepInput, Target};
+use crate::control::{
+    backtrack, step, ControllerParams, Diagnostics, Merit, StepInput, Target, TargetKind,
+};
 use crate::error::Result;
 use crate::eval::{evaluate, FeatureQuery, StepRequest};
 use crate::features::FeatureKind;
@@ -168,7 +170,18 @@ impl WarpSession {
         let t0 = Instant::now();
         let queries: Vec<FeatureQuery> = self.config.targets.iter().map(|t| t.query).collect();
         let targets: Vec<Target> = self.config.targets.iter().map(|t| t.target).collect();
-        let params = self.config.params;
+        // Damping acts in pixels: λ_max and the σ threshold are per pixel of the
+        // finest feature (a hand's coverage moves by 1e-4 per pixel at 96², so feature-
+        // unit damping of 0.01 would swamp every singular value of its row).
+        let pixel = queries
+            .iter()
+            .filter_map(|q| q.kind.pixel_worth(camera.width, camera.height))
+            .fold(1.0 / camera.pixel_count() as f64, f64::min);
+        let params = ControllerParams {
+            lambda_max: self.config.params.lambda_max * pixel,
+            sigma_threshold: self.config.params.sigma_threshold * pixel,
+            ..self.config.params
+        };
         let (w, q) = (self.config.units.len(), queries.len());
         let start = self.omega.clone();
         let mut times = FrameTimes::default();
@@ -292,6 +305,7 @@ impl WarpSession {
             })?;
             times.solve_ms += ts.elapsed().as_secs_f64() * 1e3;
 
+            let t_split = t0.elapsed().as_secs_f64()*1e3;
             // 4. Accept or backtrack.
             let mut held = here;
             let mut budget = LINE_SEARCH_EVALUATIONS;
@@ -328,15 +342,27 @@ impl WarpSession {
             // ω = 0, by half of ω or max_step_rad, whichever is more.
             let max = held.omega.iter().fold(0.0f64, |a, x| a.max(x.abs()));
             if unwarped_merit.objective < held.merit.objective && max > 0.0 {
-                let f = (params.max_step_rad / max).clamp(0.5, 1.0);
+                let f = (params.max_step_rad / max)
+                    .clamp(0.5, 1.0)
+                    .min(LINE_SEARCH_EVALUATIONS as f64 * params.max_step_rad / max);
                 let candidate: Vec<f64> = held.omega.iter().map(|x| x * (1.0 - f)).collect();
                 budget -= 1;
                 tried(self, &mut held, candidate, &mut surrogate)?;
             }
             // The law's step from ω₀, then half of it; from a pose already moved toward
             // zero, the chord step below instead.
+            // Within half a pixel of every set point: nothing to gain but the null-space
+            // pull, and at ω = 0 not even that.
+            let settled = |s: &[f64]| {
+                targets.iter().zip(&queries).enumerate().all(|(i, (t, query))| {
+                    let half = 0.5 * query.kind.pixel_worth(width, height).unwrap_or(0.0);
+                    !matches!(t.kind, TargetKind::Maximize | TargetKind::Minimize)
+                        && (s_star[i] - s[i]).abs() < half
+                })
+            };
             let mut accepted = held.omega != self.omega;
-            if !accepted {
+            let idle = settled(&held.s) && held.omega.iter().all(|w| *w == 0.0);
+            if !accepted && !idle {
                 for candidate in backtrack(&self.omega, &out.omega, 2) {
                     if budget == 0 {
                         break;
@@ -349,7 +375,7 @@ impl WarpSession {
                 }
             }
             // Chord steps: the same J from the held pose, while they pay.
-            while accepted && budget > 0 {
+            while accepted && budget > 0 && !settled(&held.s) {
                 let shift = |v: &[f64]| -> Vec<f64> {
                     v.chunks(q)
                         .flat_map(|row| {
@@ -376,6 +402,23 @@ impl WarpSession {
                 accepted = tried(self, &mut held, next.omega, &mut surrogate)?;
             }
             times.evaluations_ms += te.elapsed().as_secs_f64() * 1e3;
+            // Still worse than no warp, and ω = 0 is within this frame's reach: take the
+            // unwarped pose (already measured, no evaluation).
+            let reach = LINE_SEARCH_EVALUATIONS as f64 * params.max_step_rad;
+            let far = held.omega.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+            let zero = Merit::new(&targets, &s_star, &unwarped, surrogate(&vec![0.0; w]), &vec![0.0; w], &limits);
+            if far <= reach && zero.objective < held.merit.objective && zero.improves_on(&held.merit) {
+                held = Measured { omega: vec![0.0; w], s: unwarped.clone(), pixels: unwarped_px.clone(), merit: zero };
+            }
+            if std::env::var_os("VISWARP_DEBUG_SEARCH").is_some() {
+                let r = |v: &[f64]| v.iter().map(|h| (h * 1000.0).round() / 1000.0).collect::<Vec<_>>();
+                eprintln!("TIM unw+J {:.2} ls {:.2} total {:.2}", t_split, te.elapsed().as_secs_f64()*1e3, t0.elapsed().as_secs_f64()*1e3);
+                eprintln!(
+                    "DBG s0 {:.5} s* {:.5} unw {:.5} held {:.5} h {:?} w0 {:?} out {:?} held {:?} J {:?}",
+                    s0[0], s_star[0], unwarped[0], held.s[0], r(&unit_h), r(&self.omega), r(&out.omega), r(&held.omega),
+                    out.jacobian.row(0).iter().map(|v| (v * 1e5).round() / 1e5).collect::<Vec<_>>()
+                );
+            }
             self.omega = held.omega.clone();
             last = Some((out.s_star, out.diagnostics));
             best = Some(held);
