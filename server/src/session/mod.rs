@@ -94,7 +94,8 @@ pub struct FrameResult {
     pub delta_omega: Vec<f64>,
     /// θ = m(t) + Σ ω_k u_k with the new ω.
     pub warped: Vec<Transform>,
-    /// s(θ) measured this frame (before the last step), in target order.
+    /// s(θ) in target order: in `Mode::Viswarp` of the returned pose θ (measured), in
+    /// `Mode::Paper` measured before its last step.
     pub s: Vec<f64>,
     pub perceived_pixels: Vec<u64>,
     pub s_star: Vec<f64>,
@@ -186,7 +187,7 @@ impl WarpSession {
             .any(|t| t.query.kind == FeatureKind::MotionCoverage)
     }
 
-    /// Runs `iterations_per_frame` control steps on the animation pose `m`.
+    /// One frame on the animation pose `m`, as the session's [`Mode`] says.
     pub fn frame(
         &mut self,
         scene: &Scene,

@@ -15,13 +15,23 @@
 //!    mean distance of the part's projected points to the occluder's silhouette
 //!    ([`image_motion::SilhouetteField`]; toward uncovered pixels to reveal, toward
 //!    covered ones to hide), scaled to feature units by the part's projected size.
-//! 3. **The paper's law** ([`crate::control::step`]) on that J.
-//! 4. **Accept or backtrack.** The full step, then half of it, is evaluated; the first
-//!    that [`Merit::improves_on`] the pose the frame holds is kept. While it pays, a
-//!    chord step (same J, the new s) follows. When the warped pose measures worse than
-//!    the unwarped one, a step toward ω = 0 (at most `max_step_rad`) is a candidate too.
-//!    At most [`LINE_SEARCH_EVALUATIONS`] candidates per iteration; a frame never returns
-//!    a pose that measures worse for the targets than ω did when the frame began.
+//! 3. **The paper's law** ([`crate::control::step`]) on that J, its damping measured in
+//!    pixels: `lambda_max` and `sigma_threshold` are multiplied by one pixel's worth of
+//!    the finest target feature (1/(W·H) for a coverage), since a hand's coverage moves
+//!    by 1e-4 per pixel and feature-unit damping would swamp its row.
+//! 4. **Accept or backtrack**, at most [`LINE_SEARCH_EVALUATIONS`] candidates, each
+//!    evaluated in full and kept only if it [`Merit::improves_on`] the pose held:
+//!    - when the unwarped pose measures better than ω on this frame's pose (the motion
+//!      moved on), first ω scaled toward 0 (by half, or `max_step_rad`, whichever is
+//!      more);
+//!    - the law's step, then half of it;
+//!    - while a step is kept and a set point is still half a pixel away, a chord step
+//!      (the same J from the held pose, its measured s);
+//!    - if the held pose still measures worse than the unwarped one and ω = 0 is within
+//!      the frame's reach (3 · `max_step_rad`), ω = 0 (already measured).
+//!
+//!    At ω = 0 with every set point within half a pixel, no candidate is tried. A frame
+//!    never returns a pose that measures worse for the targets than ω did when it began.
 //!
 //! Every candidate is evaluated in full (the probe evaluator), so the s reported is the
 //! measured s of the returned pose.
@@ -305,7 +315,6 @@ impl WarpSession {
             })?;
             times.solve_ms += ts.elapsed().as_secs_f64() * 1e3;
 
-            let t_split = t0.elapsed().as_secs_f64()*1e3;
             // 4. Accept or backtrack.
             let mut held = here;
             let mut budget = LINE_SEARCH_EVALUATIONS;
@@ -409,15 +418,6 @@ impl WarpSession {
             let zero = Merit::new(&targets, &s_star, &unwarped, surrogate(&vec![0.0; w]), &vec![0.0; w], &limits);
             if far <= reach && zero.objective < held.merit.objective && zero.improves_on(&held.merit) {
                 held = Measured { omega: vec![0.0; w], s: unwarped.clone(), pixels: unwarped_px.clone(), merit: zero };
-            }
-            if std::env::var_os("VISWARP_DEBUG_SEARCH").is_some() {
-                let r = |v: &[f64]| v.iter().map(|h| (h * 1000.0).round() / 1000.0).collect::<Vec<_>>();
-                eprintln!("TIM unw+J {:.2} ls {:.2} total {:.2}", t_split, te.elapsed().as_secs_f64()*1e3, t0.elapsed().as_secs_f64()*1e3);
-                eprintln!(
-                    "DBG s0 {:.5} s* {:.5} unw {:.5} held {:.5} h {:?} w0 {:?} out {:?} held {:?} J {:?}",
-                    s0[0], s_star[0], unwarped[0], held.s[0], r(&unit_h), r(&self.omega), r(&out.omega), r(&held.omega),
-                    out.jacobian.row(0).iter().map(|v| (v * 1e5).round() / 1e5).collect::<Vec<_>>()
-                );
             }
             self.omega = held.omega.clone();
             last = Some((out.s_star, out.diagnostics));
