@@ -363,11 +363,15 @@ impl WarpSession {
             // Within half a pixel of every set point: nothing to gain but the null-space
             // pull, and at ω = 0 not even that.
             let settled = |s: &[f64]| {
-                targets.iter().zip(&queries).enumerate().all(|(i, (t, query))| {
-                    let half = 0.5 * query.kind.pixel_worth(width, height).unwrap_or(0.0);
-                    !matches!(t.kind, TargetKind::Maximize | TargetKind::Minimize)
-                        && (s_star[i] - s[i]).abs() < half
-                })
+                targets
+                    .iter()
+                    .zip(&queries)
+                    .enumerate()
+                    .all(|(i, (t, query))| {
+                        let half = 0.5 * query.kind.pixel_worth(width, height).unwrap_or(0.0);
+                        !matches!(t.kind, TargetKind::Maximize | TargetKind::Minimize)
+                            && (s_star[i] - s[i]).abs() < half
+                    })
             };
             let mut accepted = held.omega != self.omega;
             let idle = settled(&held.s) && held.omega.iter().all(|w| *w == 0.0);
@@ -415,9 +419,24 @@ impl WarpSession {
             // unwarped pose (already measured, no evaluation).
             let reach = LINE_SEARCH_EVALUATIONS as f64 * params.max_step_rad;
             let far = held.omega.iter().fold(0.0f64, |a, x| a.max(x.abs()));
-            let zero = Merit::new(&targets, &s_star, &unwarped, surrogate(&vec![0.0; w]), &vec![0.0; w], &limits);
-            if far <= reach && zero.objective < held.merit.objective && zero.improves_on(&held.merit) {
-                held = Measured { omega: vec![0.0; w], s: unwarped.clone(), pixels: unwarped_px.clone(), merit: zero };
+            let zero = Merit::new(
+                &targets,
+                &s_star,
+                &unwarped,
+                surrogate(&vec![0.0; w]),
+                &vec![0.0; w],
+                &limits,
+            );
+            if far <= reach
+                && zero.objective < held.merit.objective
+                && zero.improves_on(&held.merit)
+            {
+                held = Measured {
+                    omega: vec![0.0; w],
+                    s: unwarped.clone(),
+                    pixels: unwarped_px.clone(),
+                    merit: zero,
+                };
             }
             self.omega = held.omega.clone();
             last = Some((out.s_star, out.diagnostics));
