@@ -24,14 +24,15 @@
 //!    - when the unwarped pose measures better than ω on this frame's pose (the motion
 //!      moved on), first ω scaled toward 0 (by half, or `max_step_rad`, whichever is
 //!      more);
-//!    - the law's step, then half of it;
+//!    - the law's step (its clamp doubled to 2 · `max_step_rad`), then half of it;
 //!    - while a step is kept and a set point is still half a pixel away, a chord step
 //!      (the same J from the held pose, its measured s);
-//!    - if the held pose still measures worse than the unwarped one and ω = 0 is within
-//!      the frame's reach (3 · `max_step_rad`), ω = 0 (already measured).
+//!    - if the held pose still measures worse than the unwarped one, ω = 0 (already
+//!      measured, so free).
 //!
 //!    At ω = 0 with every set point within half a pixel, no candidate is tried. A frame
-//!    never returns a pose that measures worse for the targets than ω did when it began.
+//!    never returns a pose that measures worse for the targets than ω did when it began,
+//!    nor one worse than the unwarped pose m(t).
 //!
 //! Every candidate is evaluated in full (the probe evaluator), so the s reported is the
 //! measured s of the returned pose.
@@ -310,7 +311,11 @@ impl WarpSession {
                 targets: &targets,
                 omega: &self.omega,
                 limits: &limits,
-                params: &params,
+                // The first candidate may go twice as far: backtracking halves it.
+                params: &ControllerParams {
+                    max_step_rad: 2.0 * params.max_step_rad,
+                    ..params
+                },
                 unit_h: Some(&unit_h),
             })?;
             times.solve_ms += ts.elapsed().as_secs_f64() * 1e3;
@@ -415,10 +420,10 @@ impl WarpSession {
                 accepted = tried(self, &mut held, next.omega, &mut surrogate)?;
             }
             times.evaluations_ms += te.elapsed().as_secs_f64() * 1e3;
-            // Still worse than no warp, and ω = 0 is within this frame's reach: take the
-            // unwarped pose (already measured, no evaluation).
-            let reach = LINE_SEARCH_EVALUATIONS as f64 * params.max_step_rad;
-            let far = held.omega.iter().fold(0.0f64, |a, x| a.max(x.abs()));
+            // Still worse than no warp: take the unwarped pose (already measured, no
+            // evaluation). The warp never makes a frame worse than the animation itself;
+            // the price is a jump back to it when the motion turns the warp against the
+            // targets.
             let zero = Merit::new(
                 &targets,
                 &s_star,
@@ -427,10 +432,7 @@ impl WarpSession {
                 &vec![0.0; w],
                 &limits,
             );
-            if far <= reach
-                && zero.objective < held.merit.objective
-                && zero.improves_on(&held.merit)
-            {
+            if zero.objective < held.merit.objective && zero.improves_on(&held.merit) {
                 held = Measured {
                     omega: vec![0.0; w],
                     s: unwarped.clone(),

@@ -141,6 +141,9 @@ fn play(id: &str) -> Option<(MocapMetrics, MocapMetrics)> {
         ours.closure_frames
     );
     assert!(ours.closure_from_frame_10 > paper.closure_from_frame_10 + 0.2);
+    // A frame never returns a pose worse for its one target than the unwarped pose, so
+    // never one on the wrong side of it.
+    assert_eq!(ours.wrong_direction_rate, 0.0, "{ours:?}");
     Some((paper, ours))
 }
 
@@ -150,7 +153,6 @@ fn mocap_robot_wave_behind_a_fence_maximize() {
         return;
     };
     assert!(ours.closure_from_frame_10 >= 0.8, "{ours:?}");
-    assert!(ours.wrong_direction_rate <= 0.05, "{ours:?}");
 }
 
 #[test]
@@ -159,7 +161,6 @@ fn mocap_builtin_walk_wider_gestures() {
         return;
     };
     assert!(ours.closure_from_frame_10 >= 0.8, "{ours:?}");
-    assert!(ours.wrong_direction_rate <= 0.05, "{ours:?}");
 }
 
 #[test]
@@ -168,7 +169,6 @@ fn mocap_cesium_walk_behind_a_fence_maximize() {
         return;
     };
     assert!(ours.closure_from_frame_10 >= 0.6, "{ours:?}");
-    assert!(ours.wrong_direction_rate <= 0.05, "{ours:?}");
 }
 
 #[test]
