@@ -61,6 +61,10 @@ pub struct DemoArgs {
     /// Deadline of each WarpClip call, seconds.
     #[arg(long, default_value_t = 600.0)]
     pub clip_timeout: f64,
+    /// Leave out the real-mocap cases (played in process when ../shared/data is here;
+    /// also left out with --only).
+    #[arg(long)]
+    pub no_mocap: bool,
 }
 
 fn pb_unit(u: StandardUnit) -> pb::StandardUnit {
@@ -431,7 +435,7 @@ fn summary(c: &Curves, from: usize, centroid: bool) -> (f64, f64, Option<f64>) {
     (m(&c.unwarped), m(&c.warped), req)
 }
 
-fn html(results: &[CaseResult], server: &str, total_s: f64) -> String {
+fn html(results: &[CaseResult], server: &str, total_s: f64, mocap: Option<&str>) -> String {
     let mut h = String::new();
     h.push_str("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">\n<title>viswarp case studies</title>\n<style>\nbody{font-family:sans-serif;max-width:1100px;margin:2em auto;padding:0 1em;color:#222}\ntable{border-collapse:collapse;margin:.5em 0}td,th{border:1px solid #ccc;padding:.25em .6em;text-align:left}\ntd.n{text-align:right;font-family:monospace}img{max-width:100%;border:1px solid #ddd}\nfigure{display:inline-block;margin:.5em;vertical-align:top}figcaption{font-size:.9em;color:#555}\nsection{border-top:2px solid #eee;margin-top:2em}code{background:#f4f4f4;padding:0 .2em}\n</style></head><body>\n");
     let _ = writeln!(
@@ -542,6 +546,9 @@ fn html(results: &[CaseResult], server: &str, total_s: f64) -> String {
         }
         h.push_str("</section>\n");
     }
+    if let Some(m) = mocap {
+        h.push_str(m);
+    }
     h.push_str("</body></html>\n");
     h
 }
@@ -633,9 +640,22 @@ pub async fn run(addr: &str, timeout_s: f64, a: DemoArgs) -> Result<()> {
         }
     }
     progress.finish_and_clear();
+    let mocap = if a.no_mocap || !a.only.is_empty() {
+        None
+    } else {
+        super::demo_mocap::section(&a.out, esc)?
+    };
     let index = a.out.join("index.html");
-    std::fs::write(&index, html(&results, &server, t0.elapsed().as_secs_f64()))
-        .with_context(|| format!("writing {}", index.display()))?;
+    std::fs::write(
+        &index,
+        html(
+            &results,
+            &server,
+            t0.elapsed().as_secs_f64(),
+            mocap.as_deref(),
+        ),
+    )
+    .with_context(|| format!("writing {}", index.display()))?;
     println!("wrote {} ({} case studies)", index.display(), results.len());
     Ok(())
 }

@@ -5,6 +5,8 @@ use clap::{Parser, Subcommand};
 pub mod common;
 #[cfg(feature = "embedded")]
 pub mod demo;
+#[cfg(feature = "embedded")]
+pub mod demo_mocap;
 pub mod inspect;
 pub mod load;
 pub mod output;

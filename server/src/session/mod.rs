@@ -194,6 +194,14 @@ impl WarpSession {
         m: &[Transform],
         camera: &Camera,
     ) -> Result<FrameResult> {
+        // A raster change: the previous mask no longer maps onto the pixels, M_{t−1} = ∅.
+        if self
+            .previous
+            .as_ref()
+            .is_some_and(|p| p.len() != camera.pixel_count())
+        {
+            self.previous = None;
+        }
         match self.config.mode {
             Mode::SfAdaptation => self.sf_frame(scene, m, camera),
             Mode::Viswarp => self.search_frame(scene, m, camera),

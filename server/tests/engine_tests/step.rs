@@ -533,3 +533,45 @@ fn a_playing_clip_rebuilds_the_template_rarely() {
         eval.rebuilds
     );
 }
+
+/// A raster change mid-session with a motion-coverage target: M_{t−1} = ∅ on the new
+/// raster (no panic, no error) in every mode.
+#[test]
+fn sessions_survive_a_raster_change_with_motion_coverage() {
+    use viswarp_server::control::{ControllerParams, Target, TargetKind};
+    use viswarp_server::session::{Mode, SessionConfig, TargetFeature, WarpSession};
+    let sc = scene("pillar");
+    let roles = sc.roles.as_ref().unwrap();
+    let units = standard_units(&sc.character.skeleton, roles).unwrap()[..5].to_vec();
+    let m = sc.rest_pose();
+    for mode in [Mode::Viswarp, Mode::Paper, Mode::None, Mode::SfAdaptation] {
+        let mut s = WarpSession::new(SessionConfig {
+            units: units.clone(),
+            targets: vec![TargetFeature {
+                query: FeatureQuery {
+                    kind: FeatureKind::MotionCoverage,
+                    mask: mask(sc, &["hand_r"]),
+                },
+                target: Target::new(TargetKind::Maximize),
+            }],
+            params: ControllerParams::default(),
+            mode,
+            report_unwarped: true,
+        })
+        .unwrap();
+        s.frame(sc, &m, &camera(35.0, 3.2, 32)).unwrap();
+        let cam = camera(35.0, 3.2, 48);
+        let r = s.frame(sc, &m, &cam).unwrap();
+        if mode == Mode::None {
+            // Nothing to compare with: the motion coverage is the hand's coverage.
+            let q = [FeatureQuery {
+                kind: FeatureKind::Coverage,
+                mask: mask(sc, &["hand_r"]),
+            }];
+            let cov = viswarp_server::eval::evaluate(sc, &m, &cam, &q, None).values[0].value;
+            assert_eq!(r.s[0], cov);
+        }
+        assert!(r.s[0].is_finite(), "{mode:?}: {:?}", r.s);
+        s.frame(sc, &m, &cam).unwrap();
+    }
+}
