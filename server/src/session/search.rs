@@ -21,9 +21,6 @@
 //!    by 1e-4 per pixel and feature-unit damping would swamp its row.
 //! 4. **Accept or backtrack**, at most [`LINE_SEARCH_EVALUATIONS`] candidates, each
 //!    evaluated in full and kept only if it [`Merit::improves_on`] the pose held:
-//!    - when the unwarped pose measures better than ω on this frame's pose (the motion
-//!      moved on), first ω scaled toward 0 (by half, or `max_step_rad`, whichever is
-//!      more);
 //!    - the law's step (its clamp doubled to 2 · `max_step_rad`), then half of it;
 //!    - while a step is kept and a set point is still half a pixel away, a chord step
 //!      (the same J from the held pose, its measured s);
@@ -298,8 +295,6 @@ impl WarpSession {
                 s: s0.clone(),
                 pixels: px0,
             };
-            let unwarped_merit =
-                Merit::new(&targets, &s_star, &unwarped, 0.0, &vec![0.0; w], &limits);
 
             // 3. The paper's law on that J.
             let ts = Instant::now();
@@ -352,19 +347,6 @@ impl WarpSession {
                 }
                 Ok(better)
             };
-            // The warp hurts on this pose (the motion moved on): first step back toward
-            // ω = 0, by half of ω or max_step_rad, whichever is more.
-            let max = held.omega.iter().fold(0.0f64, |a, x| a.max(x.abs()));
-            if unwarped_merit.objective < held.merit.objective && max > 0.0 {
-                let f = (params.max_step_rad / max)
-                    .clamp(0.5, 1.0)
-                    .min(LINE_SEARCH_EVALUATIONS as f64 * params.max_step_rad / max);
-                let candidate: Vec<f64> = held.omega.iter().map(|x| x * (1.0 - f)).collect();
-                budget -= 1;
-                tried(self, &mut held, candidate, &mut surrogate)?;
-            }
-            // The law's step from ω₀, then half of it; from a pose already moved toward
-            // zero, the chord step below instead.
             // Within half a pixel of every set point: nothing to gain but the null-space
             // pull, and at ω = 0 not even that.
             let settled = |s: &[f64]| {
@@ -378,9 +360,10 @@ impl WarpSession {
                             && (s_star[i] - s[i]).abs() < half
                     })
             };
-            let mut accepted = held.omega != self.omega;
+            // The law's step from ω₀, then half of it.
+            let mut accepted = false;
             let idle = settled(&held.s) && held.omega.iter().all(|w| *w == 0.0);
-            if !accepted && !idle {
+            if !idle {
                 for candidate in backtrack(&self.omega, &out.omega, 2) {
                     if budget == 0 {
                         break;
