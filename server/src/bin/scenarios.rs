@@ -50,6 +50,10 @@ struct Args {
     /// ../shared/data beside the workspace).
     #[arg(long)]
     data: Option<std::path::PathBuf>,
+    /// Mocap suite: turn every observer by this many degrees more (a robustness probe:
+    /// other views of the same scenarios, occluders placed anew).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    yaw_offset: f32,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -171,6 +175,7 @@ fn main() -> Result<()> {
             json: args.json.as_deref(),
             plot: args.plot.as_deref(),
             data: args.data.as_deref(),
+            yaw_offset: args.yaw_offset,
         });
     }
     let all = scenarios::all();

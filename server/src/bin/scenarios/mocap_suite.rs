@@ -17,6 +17,7 @@ pub struct Options<'a> {
     pub json: Option<&'a Path>,
     pub plot: Option<&'a Path>,
     pub data: Option<&'a Path>,
+    pub yaw_offset: f32,
 }
 
 const MODES: [Mode; 4] = [Mode::None, Mode::SfAdaptation, Mode::Paper, Mode::Viswarp];
@@ -67,6 +68,7 @@ pub fn run(o: &Options) -> Result<()> {
             if let Some(r) = o.raster {
                 s.raster = r;
             }
+            s.observer.yaw_deg += o.yaw_offset;
             s
         })
         .collect();
