@@ -754,14 +754,6 @@ impl MocapScenario {
         let scene = &setup.scene;
         let q = [setup.query];
         let unit_list = units(scene, &setup.units)?;
-        let limits: Vec<UnitLimits> = unit_list
-            .iter()
-            .map(|u| UnitLimits {
-                min_rad: u.min_rad as f64,
-                max_rad: u.max_rad as f64,
-                stiffness: u.stiffness as f64,
-            })
-            .collect();
         let measure = |sc: &Scene, pose: &[Transform]| {
             evaluate(sc, pose, &setup.camera, &q, None).values[0].value
         };
@@ -792,6 +784,7 @@ impl MocapScenario {
             mode,
             report_unwarped: true,
         })?;
+        let limits: Vec<UnitLimits> = session.limits().to_vec();
         let mut run = MocapRun {
             mode,
             ..MocapRun::default()

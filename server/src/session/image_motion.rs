@@ -214,6 +214,15 @@ pub fn unit_steps(speeds: &[f64], h_min: f64) -> Vec<f64> {
         .collect()
 }
 
+/// (min x, min y, max x, max y) of projected points; `None` for none.
+pub fn pixel_bounds(points: &[(f32, f32)]) -> Option<(f32, f32, f32, f32)> {
+    let first = *points.first()?;
+    Some(points.iter().fold(
+        (first.0, first.1, first.0, first.1),
+        |(lx, ly, hx, hy), &(x, y)| (lx.min(x), ly.min(y), hx.max(x), hy.max(y)),
+    ))
+}
+
 /// Distances (pixels) from each pixel of a window to the nearest seed pixel.
 #[derive(Clone, Debug)]
 pub struct SilhouetteField {
@@ -241,13 +250,7 @@ impl SilhouetteField {
             return None;
         }
         let margin = FIELD_MARGIN_PX.max(camera.width.max(camera.height) as f32 * 0.25);
-        let (mut lo_x, mut lo_y, mut hi_x, mut hi_y) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
-        for &(x, y) in points {
-            lo_x = lo_x.min(x);
-            lo_y = lo_y.min(y);
-            hi_x = hi_x.max(x);
-            hi_y = hi_y.max(y);
-        }
+        let (lo_x, lo_y, hi_x, hi_y) = pixel_bounds(points)?;
         let clampx = |v: f32| v.clamp(0.0, camera.width as f32) as u32;
         let clampy = |v: f32| v.clamp(0.0, camera.height as f32) as u32;
         let (x0, x1) = (clampx(lo_x - margin), clampx(hi_x + margin));

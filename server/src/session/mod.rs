@@ -174,6 +174,20 @@ impl WarpSession {
         self.naive = naive;
     }
 
+    /// Limits and stiffness of each unit, in ω order.
+    pub fn limits(&self) -> &[UnitLimits] {
+        &self.limits
+    }
+
+    /// The targets' feature queries and targets, in target order.
+    fn queries_and_targets(&self) -> (Vec<FeatureQuery>, Vec<Target>) {
+        self.config
+            .targets
+            .iter()
+            .map(|t| (t.query, t.target))
+            .unzip()
+    }
+
     /// Back to ω = 0 and no previous mask.
     pub fn reset(&mut self) {
         self.omega.iter_mut().for_each(|w| *w = 0.0);
@@ -217,8 +231,7 @@ impl WarpSession {
         camera: &Camera,
     ) -> Result<FrameResult> {
         let t0 = Instant::now();
-        let queries: Vec<FeatureQuery> = self.config.targets.iter().map(|t| t.query).collect();
-        let targets: Vec<Target> = self.config.targets.iter().map(|t| t.target).collect();
+        let (queries, targets) = self.queries_and_targets();
         let w = self.config.units.len();
         let q = queries.len();
         let h = self.config.params.h_rad;

@@ -33,7 +33,7 @@
 //!
 //! Every candidate is evaluated in full (the probe evaluator), so the s reported is the
 //! measured s of the returned pose.
-use super::image_motion::{unit_steps, Kinematics, PartPoints, SilhouetteField};
+use super::image_motion::{pixel_bounds, unit_steps, Kinematics, PartPoints, SilhouetteField};
 use super::{FrameResult, FrameTimes, WarpSession};
 use crate::control::{
     backtrack, step, ControllerParams, Diagnostics, Merit, StepInput, Target, TargetKind,
@@ -176,8 +176,7 @@ impl WarpSession {
         camera: &Camera,
     ) -> Result<FrameResult> {
         let t0 = Instant::now();
-        let queries: Vec<FeatureQuery> = self.config.targets.iter().map(|t| t.query).collect();
-        let targets: Vec<Target> = self.config.targets.iter().map(|t| t.target).collect();
+        let (queries, targets) = self.queries_and_targets();
         // Damping acts in pixels: λ_max and the σ threshold are per pixel of the
         // finest feature (a hand's coverage moves by 1e-4 per pixel at 96², so feature-
         // unit damping of 0.01 would swamp every singular value of its row).
@@ -458,15 +457,7 @@ impl WarpSession {
 
 /// The diagonal of the points' bounding box, pixels.
 fn extent(points: &[(f32, f32)]) -> f64 {
-    if points.is_empty() {
-        return 0.0;
-    }
-    let (mut lx, mut ly, mut hx, mut hy) = (f32::MAX, f32::MAX, f32::MIN, f32::MIN);
-    for &(x, y) in points {
-        lx = lx.min(x);
-        ly = ly.min(y);
-        hx = hx.max(x);
-        hy = hy.max(y);
-    }
-    ((hx - lx) as f64).hypot((hy - ly) as f64)
+    pixel_bounds(points).map_or(0.0, |(lx, ly, hx, hy)| {
+        ((hx - lx) as f64).hypot((hy - ly) as f64)
+    })
 }

@@ -1,5 +1,5 @@
 //! The real-mocap suite (`viswarp_server::scenarios::mocap`) and viswarp's controller:
-//! the accept-or-backtrack rule on numbers, a zero Jacobian column, and three suite
+//! the accept-or-backtrack rule on numbers, a zero Jacobian column, and four suite
 //! scenarios played end to end on third-party rigs and CMU clips from `../shared/data`
 //! (a missing file fails under `CI`, and skips with its reason only elsewhere).
 use viswarp_server::control::{
@@ -203,4 +203,14 @@ fn mocap_suite_is_fourteen_scenarios_over_three_rigs_and_four_clips() {
     for yaw in [0.0, 30.0, -30.0, 60.0, -60.0] {
         assert!(all.iter().any(|s| s.observer.yaw_deg == yaw), "{yaw}°");
     }
+}
+
+#[test]
+fn mocap_cesium_traffic_wave_behind_a_pillar_absolute() {
+    // Absolute targets set frame by frame to what the observer would see without the
+    // pillar; the hand spends whole stretches of the window behind it.
+    let Some((_, ours)) = play("cesium-13_26-pillar-absolute") else {
+        return;
+    };
+    assert!(ours.closure_from_frame_10 >= 0.6, "{ours:?}");
 }
