@@ -25,6 +25,19 @@ pub enum FeatureKind {
 }
 
 impl FeatureKind {
+    /// The proto enum's lower-case suffix: `coverage`, `h_extension`, ….
+    pub fn name(self) -> &'static str {
+        match self {
+            FeatureKind::Coverage => "coverage",
+            FeatureKind::HExtension => "h_extension",
+            FeatureKind::VExtension => "v_extension",
+            FeatureKind::MotionCoverage => "motion_coverage",
+            FeatureKind::Visibility => "visibility",
+            FeatureKind::CentroidX => "centroid_x",
+            FeatureKind::CentroidY => "centroid_y",
+        }
+    }
+
     /// How much one pixel changes the feature on a `width` × `height` raster: a pixel
     /// more or less for coverages, a column for `h_extension` and `centroid_x`, a row
     /// for `v_extension` and `centroid_y`. `None` for visibility (its denominator is

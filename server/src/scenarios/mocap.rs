@@ -592,15 +592,7 @@ pub struct MocapSetup {
 impl MocapScenario {
     /// `coverage`, `h_extension`, … of the controlled feature.
     pub fn feature_label(&self) -> &'static str {
-        match self.feature {
-            FeatureKind::Coverage => "coverage",
-            FeatureKind::HExtension => "h_extension",
-            FeatureKind::VExtension => "v_extension",
-            FeatureKind::MotionCoverage => "motion_coverage",
-            FeatureKind::Visibility => "visibility",
-            FeatureKind::CentroidX => "centroid_x",
-            FeatureKind::CentroidY => "centroid_y",
-        }
+        self.feature.name()
     }
 
     pub fn frames(&self) -> usize {

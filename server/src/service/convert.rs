@@ -187,15 +187,7 @@ pub fn feature_kind(kind: i32, field: &str) -> Result<FeatureKind> {
 }
 
 pub fn kind_label(kind: FeatureKind) -> &'static str {
-    match kind {
-        FeatureKind::Coverage => "coverage",
-        FeatureKind::HExtension => "h_extension",
-        FeatureKind::VExtension => "v_extension",
-        FeatureKind::MotionCoverage => "motion_coverage",
-        FeatureKind::Visibility => "visibility",
-        FeatureKind::CentroidX => "centroid_x",
-        FeatureKind::CentroidY => "centroid_y",
-    }
+    kind.name()
 }
 
 /// A part set; every tag must exist in the scene.
