@@ -50,6 +50,10 @@ struct Args {
     /// ../shared/data beside the workspace).
     #[arg(long)]
     data: Option<std::path::PathBuf>,
+    /// Mocap suite: also write each scenario's occluder GLB (the environment asset the
+    /// suite places) into this directory.
+    #[arg(long)]
+    occluders: Option<std::path::PathBuf>,
     /// Mocap suite: turn every observer by this many degrees more (a robustness probe:
     /// other views of the same scenarios, occluders placed anew).
     #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
@@ -176,6 +180,7 @@ fn main() -> Result<()> {
             plot: args.plot.as_deref(),
             data: args.data.as_deref(),
             yaw_offset: args.yaw_offset,
+            occluders: args.occluders.as_deref(),
         });
     }
     let all = scenarios::all();

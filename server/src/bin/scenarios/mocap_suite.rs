@@ -18,6 +18,7 @@ pub struct Options<'a> {
     pub plot: Option<&'a Path>,
     pub data: Option<&'a Path>,
     pub yaw_offset: f32,
+    pub occluders: Option<&'a Path>,
 }
 
 const MODES: [Mode; 4] = [Mode::None, Mode::SfAdaptation, Mode::Paper, Mode::Viswarp];
@@ -99,6 +100,11 @@ pub fn run(o: &Options) -> Result<()> {
         let setup = s
             .setup(&assets)
             .with_context(|| format!("setting up {}", s.id))?;
+        if let (Some(dir), Some(glb)) = (o.occluders, &setup.occluder_glb) {
+            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            let path = dir.join(format!("{}-occluder.glb", s.id));
+            std::fs::write(&path, glb).with_context(|| format!("writing {}", path.display()))?;
+        }
         let runs: Vec<MocapRun> = MODES
             .iter()
             .map(|&m| {
