@@ -152,6 +152,16 @@ impl<'a> Kinematics<'a> {
         camera: &Camera,
     ) -> Vec<(f32, f32)> {
         self.pose(omega);
+        self.projected_as_posed(parts, target, camera)
+    }
+
+    /// [`Kinematics::projected`] for the pose of the last call.
+    fn projected_as_posed(
+        &mut self,
+        parts: &PartPoints,
+        target: usize,
+        camera: &Camera,
+    ) -> Vec<(f32, f32)> {
         let mut pts = std::mem::take(&mut self.points);
         parts.world(target, self.scene, &self.model, &mut pts);
         let out = pts.iter().filter_map(|p| camera.project(*p)).collect();
@@ -180,14 +190,19 @@ impl<'a> Kinematics<'a> {
         let mut o = omega.to_vec();
         (0..omega.len())
             .map(|k| {
-                let mut speed = 0.0f64;
-                for q in 0..targets {
-                    o[k] = omega[k] + D;
-                    let a = self.projected(&o, parts, q, camera);
-                    o[k] = omega[k] - D;
-                    let b = self.projected(&o, parts, q, camera);
+                // One forward kinematics per side, every target's points from it.
+                let mut side = |this: &mut Self, sign: f64| -> Vec<Vec<(f32, f32)>> {
+                    o[k] = omega[k] + sign * D;
+                    this.pose(&o);
                     o[k] = omega[k];
-                    for (pa, pb) in a.iter().zip(&b) {
+                    (0..targets)
+                        .map(|q| this.projected_as_posed(parts, q, camera))
+                        .collect()
+                };
+                let (a, b) = (side(self, 1.0), side(self, -1.0));
+                let mut speed = 0.0f64;
+                for (ta, tb) in a.iter().zip(&b) {
+                    for (pa, pb) in ta.iter().zip(tb) {
                         let d = ((pa.0 - pb.0) as f64).hypot((pa.1 - pb.1) as f64);
                         speed = speed.max(d / (2.0 * D));
                     }

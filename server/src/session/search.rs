@@ -196,8 +196,7 @@ impl WarpSession {
         let units = self.config.units.clone();
         let limits = self.limits.clone();
 
-        // s(m(t)): for relative targets, for the report, and as the yardstick of the
-        // toward-zero candidate.
+        // s(m(t)): for relative targets, for the report, and as the ω = 0 fallback.
         let te = Instant::now();
         let (unwarped, unwarped_px) =
             self.probe_values(scene, m, camera, &queries, &mut times, &mut rays)?;
