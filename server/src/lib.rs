@@ -32,6 +32,7 @@ pub mod scenarios;
 pub mod scene;
 pub mod service;
 pub mod session;
+pub mod shared_data;
 pub mod trace;
 
 pub use service::{serve, ServerConfig};

@@ -25,15 +25,15 @@ use crate::eval::{evaluate, FeatureQuery};
 use crate::features::FeatureKind;
 use crate::rig::{local_to_model, StandardUnit, Transform};
 use crate::scene::library::{
-    import_asset, import_asset_with, sha256_hex, AssetFormat, AssetLibrary, AssetRecord,
-    ImportOptions,
+    import_asset, import_asset_with, AssetFormat, AssetLibrary, AssetRecord, ImportOptions,
 };
 use crate::scene::roles::Side;
 use crate::scene::{Scene, SceneSpec};
 use crate::session::{Mode, SessionConfig, TargetFeature, WarpSession};
+pub use crate::shared_data::{SharedData, SharedFile};
+use crate::shared_data::{CESIUM_MAN, CMU_131_01, CMU_13_26, ROBOT_EXPRESSIVE};
 use crate::trace::{Camera, PartMask};
 use glam::{Mat4, Quat, Vec3};
-use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 /// Frames under control, at [`RATE_HZ`].
@@ -43,75 +43,6 @@ pub const RELEASE_FRAMES: usize = 45;
 pub const RATE_HZ: f32 = 30.0;
 /// Closure counts frames from this one on.
 pub const CLOSURE_FROM: usize = 10;
-
-/// A third-party file of `../shared/data`, with its SHA-256.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct SharedFile {
-    pub path: &'static str,
-    pub sha256: &'static str,
-}
-
-pub const CESIUM_MAN: SharedFile = SharedFile {
-    path: "cesiumman-khronos-ccby/CesiumMan.glb",
-    sha256: "b7001eaeea8254bd44773bcd247e78696d94169388fbb2a1800fc69434e777d9",
-};
-pub const ROBOT_EXPRESSIVE: SharedFile = SharedFile {
-    path: "robotexpressive-quaternius-cc0/RobotExpressive.glb",
-    sha256: "ce53b38691f9da866ffc99235ae7d6d38ed0e53c7244a9cab7fd14c8b187c840",
-};
-pub const CMU_13_26: SharedFile = SharedFile {
-    path: "cmu-mocap-13_26-via-gz-common/13_26.bvh",
-    sha256: "73ac49cfdb65ac0c85a4a931c2c408720ec7e125f2753a68d64e5f0322c3cab4",
-};
-pub const CMU_131_01: SharedFile = SharedFile {
-    path: "cmu-mocap-131_01-via-bvh11/131_01.bvh",
-    sha256: "525a261b085d44ea302205f7bbdf824c20ca8256b9e0797aeae43183326fce27",
-};
-
-/// The `../shared/data` directory.
-#[derive(Clone, Debug)]
-pub struct SharedData {
-    pub dir: PathBuf,
-}
-
-impl SharedData {
-    /// `dir`, else `$VISWARP_SHARED_DATA`, else `../shared/data` beside the workspace.
-    pub fn locate(dir: Option<&Path>) -> SharedData {
-        let dir = dir.map(Path::to_path_buf).unwrap_or_else(|| {
-            std::env::var_os("VISWARP_SHARED_DATA")
-                .map(PathBuf::from)
-                .unwrap_or_else(|| Path::new(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"))
-        });
-        SharedData { dir }
-    }
-
-    /// The file's bytes, checked against its SHA-256.
-    pub fn read(&self, file: SharedFile) -> Result<Vec<u8>> {
-        let path = self.dir.join(file.path);
-        let bytes = std::fs::read(&path).map_err(|e| {
-            EngineError::not_found("shared_data", format!("{}: {e}", path.display()))
-        })?;
-        let got = sha256_hex(&bytes);
-        if got != file.sha256 {
-            return Err(EngineError::invalid(
-                "shared_data",
-                format!(
-                    "{}: SHA-256 {got}, expected {} (a different file)",
-                    path.display(),
-                    file.sha256
-                ),
-            ));
-        }
-        Ok(bytes)
-    }
-
-    /// Whether every file of the suite is present (not checked).
-    pub fn present(&self) -> bool {
-        [CESIUM_MAN, ROBOT_EXPRESSIVE, CMU_13_26, CMU_131_01]
-            .iter()
-            .all(|f| self.dir.join(f.path).is_file())
-    }
-}
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Character {
@@ -462,10 +393,7 @@ impl MocapAssets {
                 .ok_or_else(|| EngineError::not_found("scenario", format!("no built-in {name}")))
         };
         let import = |f: SharedFile| -> Result<Arc<AssetRecord>> {
-            let name = Path::new(f.path)
-                .file_name()
-                .and_then(|n| n.to_str())
-                .unwrap_or(f.path);
+            let name = f.name();
             let format = if name.ends_with(".bvh") {
                 AssetFormat::Bvh
             } else {

@@ -1,7 +1,6 @@
 //! BVH (Biovision Hierarchy) import: hand-written files with hand-computed poses, odd
 //! number formats, every malformed case, and the two CMU files from `shared/data`.
 use glam::{Mat4, Quat, Vec3, Vec4};
-use std::path::PathBuf;
 use viswarp_server::rig::{local_to_model, TrackValues, Transform};
 use viswarp_server::scene::bvh::*;
 
@@ -471,21 +470,8 @@ fn bvh_never_panics_on_prefixes() {
     }
 }
 
-fn data_path(rel: &str) -> PathBuf {
-    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../shared/data")
-        .join(rel)
-}
-
 fn read_data(rel: &str) -> Option<String> {
-    let p = data_path(rel);
-    match std::fs::read_to_string(&p) {
-        Ok(s) => Some(s),
-        Err(_) => {
-            println!("skipping: {} not found", p.display());
-            None
-        }
-    }
+    crate::shared(rel).map(|b| String::from_utf8(b).expect("the CMU BVH files are UTF-8"))
 }
 
 const CMU_131: &str = "cmu-mocap-131_01-via-bvh11/131_01.bvh";

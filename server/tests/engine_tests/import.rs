@@ -4,16 +4,7 @@ use viswarp_server::scene::builtin::FILES;
 use viswarp_server::scene::library::{import_asset, import_asset_with, AssetFormat, ImportOptions};
 use viswarp_server::scene::PART_VOCABULARY;
 
-fn shared(rel: &str) -> Option<Vec<u8>> {
-    let path = format!("{}/../../shared/data/{rel}", env!("CARGO_MANIFEST_DIR"));
-    match std::fs::read(&path) {
-        Ok(b) => Some(b),
-        Err(_) => {
-            println!("skipping: {path} not found");
-            None
-        }
-    }
-}
+use crate::shared;
 
 #[test]
 fn every_builtin_asset_imports() {

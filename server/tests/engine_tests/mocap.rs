@@ -102,17 +102,11 @@ fn mocap_zero_jacobian_column_moves_only_by_the_null_space_pull() {
 }
 
 fn data() -> Option<SharedData> {
-    let d = SharedData::locate(None);
-    if d.present() {
-        return Some(d);
+    // Every file through the harness's one policy (a failure under CI when missing).
+    for f in viswarp_server::shared_data::SharedFile::ALL {
+        crate::shared(f.path)?;
     }
-    assert!(
-        std::env::var_os("CI").is_none(),
-        "{} lacks the suite's files; CI must have them",
-        d.dir.display()
-    );
-    println!("skipping: {} lacks the suite's files", d.dir.display());
-    None
+    Some(SharedData::locate(None))
 }
 
 /// (paper, viswarp) metrics of one suite scenario.

@@ -372,16 +372,7 @@ fn retarget_rejects_bad_input() {
 // ---------------------------------------------------------------------------------
 // Real files
 
-fn shared(rel: &str) -> Option<Vec<u8>> {
-    let path = format!("{}/../../shared/data/{rel}", env!("CARGO_MANIFEST_DIR"));
-    match std::fs::read(&path) {
-        Ok(b) => Some(b),
-        Err(_) => {
-            println!("skipping: {path} not found");
-            None
-        }
-    }
-}
+use crate::shared;
 
 struct Rig {
     name: String,

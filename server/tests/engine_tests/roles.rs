@@ -74,16 +74,7 @@ fn check_all(skel: &Skeleton, map: &RoleMap, e: &Expect) {
     assert_eq!(js.len(), n, "a joint holds two roles");
 }
 
-fn shared(rel: &str) -> Option<Vec<u8>> {
-    let path = format!("{}/../../shared/data/{rel}", env!("CARGO_MANIFEST_DIR"));
-    match std::fs::read(&path) {
-        Ok(b) => Some(b),
-        Err(_) => {
-            println!("skipping: {path} not found");
-            None
-        }
-    }
-}
+use crate::shared;
 
 #[test]
 fn roles_builtin_character() {

@@ -24,18 +24,10 @@ fn builtin() -> Arc<CharacterModel> {
 }
 
 fn shared(rel: &str) -> Option<(String, Arc<CharacterModel>)> {
-    let path = format!("{}/../../shared/data/{rel}", env!("CARGO_MANIFEST_DIR"));
-    match std::fs::read(&path) {
-        Ok(b) => {
-            let name = rel.rsplit('/').next().unwrap().to_string();
-            let ch = import_asset(&name, &b, false).unwrap().character.unwrap();
-            Some((name, ch))
-        }
-        Err(_) => {
-            println!("skipping: {path} not found");
-            None
-        }
-    }
+    let b = crate::shared(rel)?;
+    let name = rel.rsplit('/').next().unwrap().to_string();
+    let ch = import_asset(&name, &b, false).unwrap().character.unwrap();
+    Some((name, ch))
 }
 
 /// The built-in character and every third-party rig present.
