@@ -36,3 +36,8 @@ pub mod shared_data;
 pub mod trace;
 
 pub use service::{serve, ServerConfig};
+
+/// Milliseconds since `since` (the stage timings every evaluation reports).
+pub(crate) fn ms(since: std::time::Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}

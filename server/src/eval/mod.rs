@@ -42,9 +42,7 @@ pub struct Evaluation {
     pub times: StageTimes,
 }
 
-fn ms(since: Instant) -> f64 {
-    since.elapsed().as_secs_f64() * 1e3
-}
+use crate::ms;
 
 /// Runs one evaluation. `previous` is the previous frame's final mask as part ids per
 /// pixel of this camera's raster (for motion coverage; `None` = nothing perceived).

@@ -551,9 +551,7 @@ impl Ctx<'_> {
     }
 }
 
-fn ms(since: Instant) -> f64 {
-    since.elapsed().as_secs_f64() * 1e3
-}
+use crate::ms;
 
 /// `b` grown by a margin that covers the rounding of slab tests against it.
 fn inflated(b: Aabb) -> Aabb {

@@ -18,9 +18,7 @@ use obvhs::BvhBuildParams;
 use std::sync::Arc;
 use std::time::Instant;
 
-fn ms(since: Instant) -> f64 {
-    since.elapsed().as_secs_f64() * 1e3
-}
+use crate::ms;
 
 /// How the character BVH follows a pose. Both give identical samples; refitting the
 /// rest BVH measured ~12× cheaper than a rebuild on the built-in character and costs

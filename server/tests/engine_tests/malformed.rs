@@ -323,8 +323,6 @@ enum Expect {
     Err(Vec<Vec<&'static str>>),
     /// `Ok`, and the check passes.
     Ok(Check),
-    /// Either outcome, as long as nothing panics or hangs.
-    NoPanic,
 }
 
 struct Case {
@@ -409,7 +407,6 @@ fn run(cases: impl IntoIterator<Item = Case>) {
             }
             Ok(Ok(rec)) => match &case.expect {
                 Expect::Ok(check) => check(&rec).map(|()| "ok".to_owned()),
-                Expect::NoPanic => Ok("ok (either outcome accepted)".to_owned()),
                 Expect::Err(_) => Err(format!(
                     "imported without error ({} joints, {} meshes, {} triangles)",
                     rec.imported.skeleton.len(),
@@ -421,7 +418,6 @@ fn run(cases: impl IntoIterator<Item = Case>) {
                 let msg = e.to_string();
                 match &case.expect {
                     Expect::Ok(_) => Err(format!("unexpected error: {msg}")),
-                    Expect::NoPanic => Ok(format!("Err (either outcome accepted): {msg}")),
                     Expect::Err(groups) => {
                         let lower = msg.to_lowercase();
                         let missing: Vec<String> = groups
@@ -1303,10 +1299,22 @@ fn malformed_sources_modes_and_structure() {
         },
         &["POSITION", "min"],
     ));
+    // glTF asks for at least one primitive; an empty list draws nothing, so the asset
+    // imports with its skeleton and no triangles.
     cases.push(rig_case(
         "mesh with no primitives",
         |d| d.json["meshes"][0]["primitives"] = json!([]),
-        Expect::NoPanic,
+        Expect::Ok(Box::new(|r| {
+            if r.triangle_count() == 0 && r.imported.skeleton.len() > 1 {
+                Ok(())
+            } else {
+                Err(format!(
+                    "{} triangles, {} joints",
+                    r.triangle_count(),
+                    r.imported.skeleton.len()
+                ))
+            }
+        })),
     ));
     // Zero-length buffers: the data is gone but the views still point into it.
     cases.push(rig_case(
@@ -1357,10 +1365,11 @@ fn malformed_sources_modes_and_structure() {
         },
         &["no scene"],
     ));
+    // The skin's joints are then outside the scene.
     cases.push(rig_case(
         "scene with no nodes",
         |d| d.json["scenes"][0]["nodes"] = json!([]),
-        Expect::NoPanic,
+        err(&["not in the scene"]),
     ));
     cases.push(Case {
         name: "JSON that is not a glTF object".into(),

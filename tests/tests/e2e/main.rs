@@ -96,10 +96,11 @@ fn brute_force_count(scene_id: &str, part: &str) -> u64 {
         .tris
         .iter()
         .zip(&posed.part)
-        .map(|(t, &p)| {
+        .zip(&posed.albedo)
+        .map(|((t, &p), &albedo)| {
             (
                 [t.v0, t.v1, t.v2].map(|v| Vec3::from(v).as_dvec3()),
-                p == pid && posed.albedo[0] > 0.0,
+                p == pid && albedo > 0.0,
             )
         })
         .chain(
