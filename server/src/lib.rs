@@ -35,7 +35,7 @@ pub mod session;
 pub mod shared_data;
 pub mod trace;
 
-pub use service::{serve, ServerConfig};
+pub use service::{serve, ServeError, ServerConfig};
 
 /// Milliseconds since `since` (the stage timings every evaluation reports).
 pub(crate) fn ms(since: std::time::Instant) -> f64 {

@@ -113,5 +113,6 @@ async fn run(args: Args) -> anyhow::Result<()> {
         // Printed on stdout so scripts and tests can read the bound port.
         println!("listening on {addr}");
     })
-    .await
+    .await?;
+    Ok(())
 }

@@ -106,8 +106,25 @@ pub async fn serve(
     shutdown: impl Future<Output = ()> + Send + 'static,
     config: ServerConfig,
     ready: impl FnOnce(),
-) -> anyhow::Result<()> {
+) -> Result<(), ServeError> {
     serve_with_metrics(listener, None, shutdown, config, ready).await
+}
+
+/// Why [`serve`] stopped before its shutdown signal (or could not start).
+#[derive(Debug, thiserror::Error)]
+pub enum ServeError {
+    /// The built-in assets and scenes did not load.
+    #[error("loading the built-in scenes: {0}")]
+    Builtins(#[from] crate::error::EngineError),
+    /// The task loading them died.
+    #[error("the built-in loader task failed: {0}")]
+    Loader(#[from] tokio::task::JoinError),
+    /// The reflection service could not be built from the descriptors.
+    #[error("gRPC reflection: {0}")]
+    Reflection(#[from] tonic_reflection::server::Error),
+    /// The transport failed (accepting or serving connections).
+    #[error("gRPC transport: {0}")]
+    Transport(#[from] tonic::transport::Error),
 }
 
 /// [`serve`], plus `GET /metrics` on `metrics_listener` when given.
@@ -123,7 +140,7 @@ pub async fn serve_with_metrics(
     shutdown: impl Future<Output = ()> + Send + 'static,
     config: ServerConfig,
     ready: impl FnOnce(),
-) -> anyhow::Result<()> {
+) -> Result<(), ServeError> {
     let t0 = std::time::Instant::now();
     let max_evaluations = config.max_concurrent_evaluations;
     let state = Arc::new(
