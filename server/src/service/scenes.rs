@@ -239,38 +239,51 @@ fn create(state: &State, req: pb::CreateSceneRequest) -> Result<Arc<Scene>> {
         spec.description = s.description.clone();
     }
 
-    let mut scenes = state.scenes.write().expect("scene lock");
-    if scenes.iter().filter(|x| !x.built_in).count() >= MAX_USER_SCENES {
-        return Err(EngineError::ResourceExhausted(format!(
-            "at most {MAX_USER_SCENES} user scenes; delete one first"
-        )));
-    }
-    spec.id = if s.id.is_empty() {
-        loop {
-            let id = format!(
-                "scene-{}",
-                state.next_scene_id.fetch_add(1, Ordering::Relaxed) + 1
-            );
-            if !scenes.iter().any(|x| x.id == id) {
-                break id;
-            }
+    // Limits and the id are checked under a read lock, the scene (its environment BVH) is
+    // built with no lock held, and both are checked again when it is stored: lookups
+    // never wait for a build.
+    let full = |scenes: &[Arc<Scene>]| {
+        if scenes.iter().filter(|x| !x.built_in).count() >= MAX_USER_SCENES {
+            Err(EngineError::ResourceExhausted(format!(
+                "at most {MAX_USER_SCENES} user scenes; delete one first"
+            )))
+        } else {
+            Ok(())
         }
-    } else {
-        if scenes.iter().any(|x| x.id == s.id) {
-            return Err(EngineError::AlreadyExists {
+    };
+    let taken = |scenes: &[Arc<Scene>], id: &str| {
+        if scenes.iter().any(|x| x.id == id) {
+            Err(EngineError::AlreadyExists {
                 field: "scene.id".into(),
-                message: format!("scene '{}' exists", s.id),
-            });
+                message: format!("scene '{id}' exists"),
+            })
+        } else {
+            Ok(())
         }
-        s.id.clone()
+    };
+    spec.id = {
+        let scenes = state.scenes.read().expect("scene lock");
+        full(&scenes)?;
+        if s.id.is_empty() {
+            loop {
+                let id = format!(
+                    "scene-{}",
+                    state.next_scene_id.fetch_add(1, Ordering::Relaxed) + 1
+                );
+                if !scenes.iter().any(|x| x.id == id) {
+                    break id;
+                }
+            }
+        } else {
+            taken(&scenes, &s.id)?;
+            s.id.clone()
+        }
     };
     spec.name = if s.name.is_empty() {
         spec.id.clone()
     } else {
         s.name.clone()
     };
-    // Building traces nothing, but the environment BVH makes it worth a blocking
-    // section; scenes are small next to evaluations.
     let scene = Arc::new(Scene::build(spec).map_err(|e| match e {
         EngineError::InvalidArgument { field, message } if field == "roles" => {
             EngineError::InvalidArgument {
@@ -280,6 +293,9 @@ fn create(state: &State, req: pb::CreateSceneRequest) -> Result<Arc<Scene>> {
         }
         other => other,
     })?);
+    let mut scenes = state.scenes.write().expect("scene lock");
+    full(&scenes)?;
+    taken(&scenes, &scene.id)?;
     scenes.push(scene.clone());
     Ok(scene)
 }
