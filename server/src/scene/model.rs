@@ -95,19 +95,10 @@ pub struct CharacterModel {
     pub skin_joints: Vec<usize>,
 }
 
-/// Part tags with a fixed meaning: the humanoid parts of the role rule.
-pub const PART_VOCABULARY: [&str; 10] = [
-    "head",
-    "torso",
-    "upper_arm_l",
-    "upper_arm_r",
-    "forearm_l",
-    "forearm_r",
-    "hand_l",
-    "hand_r",
-    "leg_l",
-    "leg_r",
-];
+/// Part tags with a fixed meaning: the humanoid parts of the role rule. One list with
+/// the built-in character's tags (the asset generator writes them; the role rule reads
+/// them).
+pub const PART_VOCABULARY: [&str; 10] = viswarp_assets::character::PART_TAGS;
 
 fn role_part(role: Role) -> &'static str {
     use Side::{Left, Right};
