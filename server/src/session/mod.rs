@@ -8,7 +8,9 @@
 mod image_motion;
 mod search;
 
-use crate::control::{step, ControllerParams, Diagnostics, StepInput, Target, UnitLimits};
+use crate::control::{
+    finite_difference_poses, step, ControllerParams, Diagnostics, StepInput, Target, UnitLimits,
+};
 use crate::error::{EngineError, Result};
 use crate::eval::{evaluate, FeatureQuery, StepEvaluator, StepRequest};
 use crate::features::FeatureKind;
@@ -284,21 +286,15 @@ impl WarpSession {
                 let px: Vec<u64> = v.center.iter().map(|o| o.perceived_pixels).collect();
                 (s, px, v.s_plus, v.s_minus)
             } else {
-                let omegas: Vec<Option<Vec<f64>>> = (0..n)
-                    .map(|i| {
-                        if i == 0 {
-                            Some(self.omega.clone())
-                        } else if control && i <= 2 * w {
-                            let (k, sign) =
-                                ((i - 1) / 2, if (i - 1) % 2 == 0 { 1.0 } else { -1.0 });
-                            let mut o = self.omega.clone();
-                            o[k] += sign * h;
-                            Some(o)
-                        } else {
-                            None // the unwarped pose
-                        }
-                    })
+                // θ, then θ ± h e_k in the Jacobian's order, then m(t) (`None`) when needed.
+                let perturbed = finite_difference_poses(&self.omega, h)
+                    .take(if control { 2 * w } else { 0 })
+                    .map(|(_, _, o)| Some(o));
+                let omegas: Vec<Option<Vec<f64>>> = std::iter::once(Some(self.omega.clone()))
+                    .chain(perturbed)
+                    .chain(want_unwarped.then_some(None))
                     .collect();
+                debug_assert_eq!(omegas.len(), n);
                 let units = &self.config.units;
                 let evals: Vec<_> = omegas
                     .par_iter()

@@ -361,7 +361,7 @@ fn step_rejects_bad_input_with_the_field() {
 #[test]
 fn fast_and_naive_sessions_warp_identically_frame_by_frame() {
     use viswarp_server::control::{ControllerParams, Target, TargetKind};
-    use viswarp_server::session::{Mode, SessionConfig, TargetFeature, WarpSession};
+    use viswarp_server::session::{Mode, SessionConfig, TargetFeature};
     let sc = scene("pillar");
     let units = standard_units(&sc.character.skeleton, sc.roles.as_ref().unwrap()).unwrap();
     let target = |kind, parts: &[&str], t| TargetFeature {
@@ -396,6 +396,20 @@ fn fast_and_naive_sessions_warp_identically_frame_by_frame() {
         mode: Mode::Viswarp,
         report_unwarped: true,
     };
+    for mode in [Mode::Paper, Mode::Viswarp] {
+        fast_and_naive_agree(
+            sc,
+            SessionConfig {
+                mode,
+                ..config.clone()
+            },
+        );
+    }
+}
+
+fn fast_and_naive_agree(sc: &Scene, config: viswarp_server::session::SessionConfig) {
+    use viswarp_server::session::WarpSession;
+    let mode = config.mode;
     let mut fast = WarpSession::new(config.clone()).unwrap();
     let mut slow = WarpSession::new(config).unwrap();
     slow.set_naive(true);
@@ -407,7 +421,7 @@ fn fast_and_naive_sessions_warp_identically_frame_by_frame() {
         clip.sample(0.3 + f as f32 / 15.0, &mut m);
         let a = fast.frame(sc, &m, &cam).unwrap();
         let b = slow.frame(sc, &m, &cam).unwrap();
-        assert_eq!(a.omega, b.omega, "frame {f}: ω");
+        assert_eq!(a.omega, b.omega, "{mode:?} frame {f}: ω");
         assert_eq!(a.s, b.s, "frame {f}: s");
         assert_eq!(a.unwarped, b.unwarped, "frame {f}: unwarped");
         assert_eq!(a.diagnostics, b.diagnostics, "frame {f}: diagnostics");
