@@ -6,6 +6,7 @@ mod exact;
 mod export;
 mod features;
 mod import;
+mod layering;
 mod malformed;
 mod mocap;
 mod retarget;
