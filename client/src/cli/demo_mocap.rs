@@ -97,7 +97,7 @@ pub fn section(out: &Path, esc: fn(&str) -> String) -> Result<Option<String>> {
             "<figure id=\"{id}\"><img src=\"{file}\" alt=\"{id}: requested, unwarped and warped\"><figcaption>{id}: clip {} from {:.2} s, {} arm</figcaption></figure>",
             esc(&setup.clip),
             setup.start_s,
-            if setup.side == viswarp_server::scene::roles::Side::Left { "left" } else { "right" },
+            if setup.side == viswarp_server::rig::roles::Side::Left { "left" } else { "right" },
             id = esc(s.id),
         );
     }

@@ -6,6 +6,7 @@
 
 mod clip;
 mod retarget;
+pub mod roles;
 mod skeleton;
 mod skin;
 mod units;

@@ -59,7 +59,7 @@
 //! ignored for orientations (positions use full matrices).
 use super::{local_to_model, Clip, Interpolation, Skeleton, Track, TrackValues, Transform};
 use crate::error::{EngineError, Result};
-use crate::scene::roles::RoleMap;
+use crate::rig::roles::RoleMap;
 use glam::{Mat3, Mat4, Quat, Vec3};
 use std::f32::consts::FRAC_PI_2;
 
@@ -170,7 +170,7 @@ pub fn retarget_clip(
     let tgt_rest_rot = model_rotations(target, &target.rest);
     let bs = source_roles.body_frame(source);
     let bt = target_roles.body_frame(target);
-    let basis = |b: &crate::scene::roles::BodyFrame| Mat3::from_cols(b.left, b.up, b.forward);
+    let basis = |b: &crate::rig::roles::BodyFrame| Mat3::from_cols(b.left, b.up, b.forward);
     let (ms, mt) = (basis(&bs), basis(&bt));
     for (m, what) in [(ms, "source_roles"), (mt, "target_roles")] {
         if !m.is_finite() || (m.determinant() - 1.0).abs() > 1e-3 {

@@ -76,7 +76,7 @@
 //! ±0.6 (all three). Stiffness 1.
 use super::{model_positions, model_rotations, Skeleton, Transform};
 use crate::error::{EngineError, Result};
-use crate::scene::roles::{BodyFrame, RoleMap, Side};
+use crate::rig::roles::{BodyFrame, RoleMap, Side};
 use glam::{Quat, Vec3};
 use std::f32::consts::FRAC_PI_2;
 use std::fmt;

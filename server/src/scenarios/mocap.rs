@@ -23,11 +23,11 @@ use crate::control::{ControllerParams, Target, TargetKind, UnitLimits};
 use crate::error::{EngineError, Result};
 use crate::eval::{evaluate, FeatureQuery};
 use crate::features::FeatureKind;
+use crate::rig::roles::Side;
 use crate::rig::{local_to_model, StandardUnit, Transform};
 use crate::scene::library::{
     import_asset, import_asset_with, AssetFormat, AssetLibrary, AssetRecord, ImportOptions,
 };
-use crate::scene::roles::Side;
 use crate::scene::{Scene, SceneSpec};
 use crate::session::{Mode, SessionConfig, TargetFeature, WarpSession};
 pub use crate::shared_data::{SharedData, SharedFile};

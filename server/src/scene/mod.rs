@@ -10,7 +10,7 @@ mod descriptor;
 pub mod import;
 pub mod library;
 mod model;
-pub mod roles;
+
 mod spec;
 
 pub use descriptor::{

@@ -3,10 +3,10 @@ use super::import::{
     Binding, ImportedAsset, LightKind as ImportedLightKind, MeshInstance, MeshTexture,
 };
 use super::library::AssetRecord;
-use super::roles::{find_roles, Role, RoleMap, Side};
 use super::spec::{NodeOverride, SceneChanges, SceneSpec, MAX_ENVIRONMENTS, MAX_PROPS};
 use super::CameraDescriptor;
 use crate::error::{EngineError, Result};
+use crate::rig::roles::{find_roles, Role, RoleMap, Side};
 use crate::rig::{local_to_model, skin_positions, Clip, Skeleton, SkinnedMesh, Transform};
 use crate::trace::{
     AlbedoTexture, Light, LightKind, PartId, PartMask, Perception, TriangleSet, TriangleSetBuilder,

@@ -3,9 +3,9 @@
 //!
 //! [`Scene::build`]: super::Scene::build
 use super::library::AssetRecord;
-use super::roles::Role;
 use super::CameraDescriptor;
 use crate::error::{EngineError, Result};
+use crate::rig::roles::Role;
 use crate::rig::Transform;
 use crate::trace::{Light, Perception};
 use std::sync::Arc;

@@ -3,8 +3,8 @@
 use crate::error::{EngineError, Result};
 use crate::eval::FeatureQuery;
 use crate::features::FeatureKind;
+use crate::rig::roles::{Role, Side};
 use crate::rig::Transform;
-use crate::scene::roles::{Role, Side};
 use crate::scene::{NodeOverride, Scene, SceneChanges, MAX_LIGHTS};
 use crate::trace::{Camera, CameraError, Light, LightKind, PartMask, Perception};
 use glam::{Quat, Vec3};

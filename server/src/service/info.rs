@@ -1,9 +1,9 @@
 //! Engine data → the descriptive proto messages (SceneInfo, AssetInfo).
 use super::state::State;
+use crate::rig::roles::RoleMap;
 use crate::rig::Transform;
 use crate::rig::{Clip, Skeleton};
 use crate::scene::library::{AssetFormat, AssetRecord};
-use crate::scene::roles::RoleMap;
 use crate::scene::Scene;
 use crate::trace::{Light, LightKind};
 use glam::{Quat, Vec3};

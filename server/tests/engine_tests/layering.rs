@@ -1,7 +1,7 @@
 //! The import order of the engine's modules (DESIGN.md §4: data flows one way). Every
 //! `crate::<module>` reference in `server/src` must point to a module of a lower layer
-//! than its own; a new edge against the order fails this test. The one known exception
-//! is listed with its reason, and fails the test when it disappears so the list stays
+//! than its own; a new edge against the order fails this test. Known exceptions would
+//! be listed with their reason, and fail the test when they disappear so the list stays
 //! true.
 use std::collections::BTreeSet;
 use std::path::Path;
@@ -23,12 +23,9 @@ const LAYERS: &[&str] = &[
     "service",
 ];
 
-/// Known edges against the order, with why they are still here.
-const KNOWN: &[(&str, &str, &str)] = &[(
-    "rig",
-    "scene",
-    "rig::retarget and rig::units use scene::roles; the role map moves into rig (issue 10)",
-)];
+/// Known edges against the order, with why they are still here (none: the role map
+/// moved from `scene` into `rig`).
+const KNOWN: &[(&str, &str, &str)] = &[];
 
 fn rs_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
     for entry in std::fs::read_dir(dir).unwrap() {

@@ -2,13 +2,13 @@
 //! with different joint frames, bone lengths and up axis, and the CMU BVH files onto
 //! RobotExpressive and the built-in character. Every test prints its numbers.
 use glam::{Quat, Vec3, Vec4};
+use viswarp_server::rig::roles::{find_roles, RoleMap, Side};
 use viswarp_server::rig::{
     model_positions, retarget_clip, Clip, Interpolation, Skeleton, Track, TrackValues, Transform,
 };
 use viswarp_server::scene::builtin::FILES;
 use viswarp_server::scene::bvh::parse_bvh;
 use viswarp_server::scene::import::import_gltf;
-use viswarp_server::scene::roles::{find_roles, RoleMap, Side};
 
 const R: usize = 1; // Side::Right.index()
 

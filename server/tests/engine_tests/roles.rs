@@ -1,10 +1,10 @@
 //! The humanoid role map on real files and on synthetic rigs of the conventions in
 //! DESIGN.md §3. Every test asserts joints by name and prints the map.
 use glam::{Quat, Vec3};
+use viswarp_server::rig::roles::{find_roles, Role, RoleError, RoleMap, Side};
 use viswarp_server::rig::{Skeleton, Transform};
 use viswarp_server::scene::builtin::FILES;
 use viswarp_server::scene::import::import_gltf;
-use viswarp_server::scene::roles::{find_roles, Role, RoleError, RoleMap, Side};
 
 const L: Side = Side::Left;
 const R: Side = Side::Right;

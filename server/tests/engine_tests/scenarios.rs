@@ -10,13 +10,13 @@
 use std::sync::OnceLock;
 use viswarp_server::control::{ControllerParams, TargetKind};
 use viswarp_server::features::FeatureKind::{Coverage, HExtension};
+use viswarp_server::rig::roles::Side::Right;
 use viswarp_server::rig::Transform;
 use viswarp_server::scenarios::{
     self, arm, clip_poses, controller, drive, measure, units, FeatureDef, FrameView, Observer, Run,
     Scenario, ScenarioRun, TargetDef, BOTH_ARMS_SPINE,
 };
 use viswarp_server::scene::library::AssetLibrary;
-use viswarp_server::scene::roles::Side::Right;
 use viswarp_server::scene::Scene;
 use viswarp_server::session::{Mode, SessionConfig, WarpSession};
 use viswarp_server::trace::Camera;

@@ -5,6 +5,7 @@
 use glam::{Mat4, Quat, Vec3};
 use std::sync::Arc;
 use viswarp_server::error::EngineError;
+use viswarp_server::rig::roles::{BodyFrame, RoleMap, Side};
 use viswarp_server::rig::{
     affected_from, apply_units, custom_unit, local_to_model, model_positions, model_rotations,
     standard_unit, standard_units, try_apply_units, AxisFrame, DofFrame, Skeleton, StandardUnit,
@@ -12,7 +13,6 @@ use viswarp_server::rig::{
 };
 use viswarp_server::scene::builtin::FILES;
 use viswarp_server::scene::library::import_asset;
-use viswarp_server::scene::roles::{BodyFrame, RoleMap, Side};
 use viswarp_server::scene::CharacterModel;
 
 fn builtin() -> Arc<CharacterModel> {

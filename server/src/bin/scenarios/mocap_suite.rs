@@ -133,7 +133,7 @@ pub fn run(o: &Options) -> Result<()> {
         eprintln!(
             "{}: {} arm, clip {} from {:.2} s, {} frames at {}² in {:.1} s (viswarp)",
             s.id,
-            if setup.side == viswarp_server::scene::roles::Side::Left {
+            if setup.side == viswarp_server::rig::roles::Side::Left {
                 "left"
             } else {
                 "right"
