@@ -21,7 +21,8 @@
 //!    by 1e-4 per pixel and feature-unit damping would swamp its row.
 //! 4. **Accept or backtrack**, at most [`LINE_SEARCH_EVALUATIONS`] candidates, each
 //!    evaluated in full and kept only if it [`Merit::improves_on`] the pose held:
-//!    - the law's step (its clamp doubled to 2 · `max_step_rad`), then half of it;
+//!    - the law's step (its clamp doubled to 2 · `max_step_rad`), then half of it, then
+//!      a quarter, until one is kept;
 //!    - while a step is kept and a set point is still half a pixel away, a chord step
 //!      (the same J from the held pose, its measured s);
 //!    - if the held pose still measures worse than the unwarped one, ω = 0 (already
@@ -358,11 +359,11 @@ impl WarpSession {
                             && (s_star[i] - s[i]).abs() < half
                     })
             };
-            // The law's step from ω₀, then half of it.
+            // The law's step from ω₀, then halves of it, until one is kept.
             let mut accepted = false;
             let idle = settled(&held.s) && held.omega.iter().all(|w| *w == 0.0);
             if !idle {
-                for candidate in backtrack(&self.omega, &out.omega, 2) {
+                for candidate in backtrack(&self.omega, &out.omega, LINE_SEARCH_EVALUATIONS) {
                     if budget == 0 {
                         break;
                     }
