@@ -1,4 +1,5 @@
 //! Imported assets keyed by content id, and scene assembly from descriptors.
+pub use super::asset::{sha256_hex, AssetFormat, AssetRecord};
 use super::import::{import_gltf, ImportedAsset};
 use super::spec::{PropSpec, SceneSpec};
 use super::{builtin, CharacterModel, Scene, SceneDescriptor, StaticModel};
@@ -6,45 +7,7 @@ use crate::error::{EngineError, Result};
 use crate::rig::{Skeleton, Transform};
 use crate::trace::Perception;
 use glam::{Quat, Vec3};
-use sha2::{Digest, Sha256};
 use std::sync::Arc;
-
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum AssetFormat {
-    Glb,
-    Gltf,
-    Bvh,
-}
-
-/// One imported asset. Its id is `sha256:<hex of the bytes>`, or `builtin:<file name>`
-/// for the embedded built-ins.
-pub struct AssetRecord {
-    pub id: String,
-    /// Hex SHA-256 of the bytes.
-    pub sha256: String,
-    pub name: String,
-    pub format: AssetFormat,
-    pub size_bytes: u64,
-    pub built_in: bool,
-    pub imported: Arc<ImportedAsset>,
-    /// The asset as a character (skeleton + meshes), when it has meshes.
-    pub character: Option<Arc<CharacterModel>>,
-    /// The asset baked rigidly at rest (for environments and props).
-    pub rigid: Arc<StaticModel>,
-}
-
-impl AssetRecord {
-    pub fn triangle_count(&self) -> usize {
-        self.rigid.triangles.len()
-    }
-}
-
-pub fn sha256_hex(bytes: &[u8]) -> String {
-    Sha256::digest(bytes)
-        .iter()
-        .map(|b| format!("{b:02x}"))
-        .collect()
-}
 
 /// How to bring a file into the world frame (metres, +Y up).
 #[derive(Clone, Copy, Debug, Default, PartialEq)]

@@ -4,12 +4,15 @@
 //! the character model, attached props, the static environment (its BVH built once),
 //! lights, perception settings and the part table.
 
+mod asset;
 pub mod builtin;
 pub mod bvh;
+mod character;
 mod descriptor;
 pub mod import;
 pub mod library;
 mod model;
+mod static_model;
 
 mod spec;
 

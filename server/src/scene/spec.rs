@@ -2,7 +2,7 @@
 //! kept by the scene so that changes (moved occluders, lights, perception) rebuild it.
 //!
 //! [`Scene::build`]: super::Scene::build
-use super::library::AssetRecord;
+use super::asset::AssetRecord;
 use super::CameraDescriptor;
 use crate::error::{EngineError, Result};
 use crate::rig::roles::Role;
