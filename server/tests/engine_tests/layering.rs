@@ -27,6 +27,14 @@ const LAYERS: &[&str] = &[
 /// moved from `scene` into `rig`).
 const KNOWN: &[(&str, &str, &str)] = &[];
 
+/// The source without comment lines (doc links name modules without importing them).
+fn code(text: &str) -> String {
+    text.lines()
+        .filter(|l| !l.trim_start().starts_with("//"))
+        .collect::<Vec<_>>()
+        .join("\n")
+}
+
 fn rs_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
     for entry in std::fs::read_dir(dir).unwrap() {
         let p = entry.unwrap().path();
@@ -65,7 +73,7 @@ fn layering_engine_modules_import_only_lower_layers() {
                 rel.display()
             );
         };
-        let text = std::fs::read_to_string(f).unwrap();
+        let text = code(&std::fs::read_to_string(f).unwrap());
         for (i, _) in text.match_indices("crate::") {
             let name: String = text[i + 7..]
                 .chars()
@@ -95,4 +103,76 @@ fn layering_engine_modules_import_only_lower_layers() {
         files.len(),
         KNOWN.iter().map(|k| k.2).collect::<Vec<_>>()
     );
+}
+
+/// Within each module directory, the files (its submodules; `mod.rs` is the module's
+/// face and only re-exports) import each other without cycles.
+#[test]
+fn layering_submodules_form_no_cycles() {
+    let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
+    let mut checked = 0;
+    for entry in std::fs::read_dir(&src).unwrap() {
+        let dir = entry.unwrap().path();
+        if !dir.is_dir() || dir.ends_with("bin") {
+            continue;
+        }
+        let top = dir.file_name().unwrap().to_str().unwrap().to_string();
+        let mut names = Vec::new();
+        for f in std::fs::read_dir(&dir).unwrap() {
+            let p = f.unwrap().path();
+            let stem = p.file_stem().unwrap().to_str().unwrap().to_string();
+            if p.extension().is_some_and(|e| e == "rs") && stem != "mod" {
+                names.push(stem);
+            }
+        }
+        let edges: Vec<Vec<usize>> = names
+            .iter()
+            .map(|n| {
+                let text = code(&std::fs::read_to_string(dir.join(format!("{n}.rs"))).unwrap());
+                names
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, m)| *m != n)
+                    .filter(|(_, m)| {
+                        [format!("super::{m}"), format!("crate::{top}::{m}")]
+                            .iter()
+                            .any(|pat| {
+                                text.match_indices(pat.as_str()).any(|(i, _)| {
+                                    let after = text[i + pat.len()..].chars().next();
+                                    !after.is_some_and(|c| c.is_ascii_alphanumeric() || c == '_')
+                                })
+                            })
+                    })
+                    .map(|(k, _)| k)
+                    .collect()
+            })
+            .collect();
+        // Depth-first search for a back edge.
+        fn visit(k: usize, edges: &[Vec<usize>], state: &mut [u8], path: &mut Vec<usize>) -> bool {
+            state[k] = 1;
+            path.push(k);
+            for &j in &edges[k] {
+                if state[j] == 1 {
+                    path.push(j);
+                    return true;
+                }
+                if state[j] == 0 && visit(j, edges, state, path) {
+                    return true;
+                }
+            }
+            path.pop();
+            state[k] = 2;
+            false
+        }
+        let mut state = vec![0u8; names.len()];
+        for k in 0..names.len() {
+            let mut path = Vec::new();
+            if state[k] == 0 && visit(k, &edges, &mut state, &mut path) {
+                let cycle: Vec<&str> = path.iter().map(|&i| names[i].as_str()).collect();
+                panic!("{top}: submodules import in a cycle: {}", cycle.join(" → "));
+            }
+        }
+        checked += names.len();
+    }
+    assert!(checked > 20, "only {checked} submodules found");
 }
