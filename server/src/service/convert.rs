@@ -580,3 +580,29 @@ pub fn role_code(role: Role) -> i32 {
         Role::Foot(Right) => H::RightFoot,
     }) as i32
 }
+
+/// The reply's stage timings from a frame's (or a clip's summed) times: the one place
+/// the engine's timing fields meet `pb::StageTimings`.
+pub fn stage_timings(t: &crate::session::FrameTimes) -> pb::StageTimings {
+    pb::StageTimings {
+        total_ms: t.total_ms,
+        pose_ms: t.pose_ms,
+        skin_ms: t.skin_ms,
+        bvh_ms: t.bvh_ms,
+        trace_ms: t.trace_ms,
+        features_ms: t.features_ms,
+        solve_ms: t.solve_ms,
+        evaluations: t.evaluations,
+    }
+}
+
+/// [`stage_timings`] of one evaluation.
+pub fn evaluation_timings(t: &crate::eval::StageTimes) -> pb::StageTimings {
+    let mut f = crate::session::FrameTimes {
+        total_ms: t.total_ms,
+        evaluations: 1,
+        ..Default::default()
+    };
+    f.add_evaluation(t);
+    stage_timings(&f)
+}

@@ -36,16 +36,7 @@ pub(super) fn camera_or_default(scene: &Scene, c: Option<&pb::Camera>) -> Result
 }
 
 fn timings(e: &Evaluation) -> pb::StageTimings {
-    pb::StageTimings {
-        total_ms: e.times.total_ms,
-        pose_ms: e.times.pose_ms,
-        skin_ms: e.times.skin_ms,
-        bvh_ms: e.times.bvh_ms,
-        trace_ms: e.times.trace_ms,
-        features_ms: e.times.features_ms,
-        solve_ms: 0.0,
-        evaluations: 1,
-    }
+    convert::evaluation_timings(&e.times)
 }
 
 /// Runs CPU-bound work off the async runtime, bounded by the evaluation semaphore.

@@ -359,16 +359,7 @@ fn frame(slot: &SessionSlot, f: &pb::WarpFrame) -> Result<pb::WarpFrameResult> {
             .collect(),
         targets: r.s_star.clone(),
         diagnostics: Some(pb_diagnostics(d, r.iterations)),
-        timings: Some(pb::StageTimings {
-            total_ms: r.times.total_ms,
-            pose_ms: r.times.pose_ms,
-            skin_ms: r.times.skin_ms,
-            bvh_ms: r.times.bvh_ms,
-            trace_ms: r.times.trace_ms,
-            features_ms: r.times.features_ms,
-            solve_ms: r.times.solve_ms,
-            evaluations: r.times.evaluations,
-        }),
+        timings: Some(convert::stage_timings(&r.times)),
         unwarped_features: r.unwarped.as_ref().map_or_else(Vec::new, |u| {
             u.iter()
                 .enumerate()
@@ -1048,7 +1039,7 @@ fn run_clip(plan: ClipPlan) -> Result<pb::WarpClipResponse> {
             unoccluded_pixels: unoccluded,
         }
     };
-    let mut timings = pb::StageTimings::default();
+    let mut timings = crate::session::FrameTimes::default();
     let mut previous: Option<Vec<crate::trace::PartId>> = None;
     let mut frames = Vec::with_capacity(times.len());
     let mut warped_poses = Vec::with_capacity(times.len());
@@ -1066,14 +1057,10 @@ fn run_clip(plan: ClipPlan) -> Result<pb::WarpClipResponse> {
         if motion {
             previous = Some(e.samples.perceived_parts());
         }
-        let ft = &r.times;
-        timings.pose_ms += ft.pose_ms + e.times.pose_ms;
-        timings.skin_ms += ft.skin_ms + e.times.skin_ms;
-        timings.bvh_ms += ft.bvh_ms + e.times.bvh_ms;
-        timings.trace_ms += ft.trace_ms + e.times.trace_ms;
-        timings.features_ms += ft.features_ms + e.times.features_ms;
-        timings.solve_ms += ft.solve_ms;
-        timings.evaluations = timings.evaluations.saturating_add(ft.evaluations + 1);
+        // The frame, and the evaluation of the pose it exports.
+        timings.add_frame(&r.times);
+        timings.add_evaluation(&e.times);
+        timings.evaluations = timings.evaluations.saturating_add(1);
         frames.push(pb::ClipFrameFeatures {
             frame: i as u32,
             time_s: t,
@@ -1120,7 +1107,11 @@ fn run_clip(plan: ClipPlan) -> Result<pb::WarpClipResponse> {
         bvh: bvh.into_bytes(),
         frames,
         units: prepared.started.units,
-        timings: Some(timings),
+        // total_ms is the RPC's wall time, set by the handler.
+        timings: Some(convert::stage_timings(&crate::session::FrameTimes {
+            total_ms: 0.0,
+            ..timings
+        })),
         frame_rate_hz: rate_hz as f32,
     })
 }

@@ -80,12 +80,25 @@ pub struct FrameTimes {
 
 impl FrameTimes {
     /// Adds one evaluation's (or a sum of evaluations') stage times.
-    fn add_evaluation(&mut self, t: &crate::eval::StageTimes) {
+    pub fn add_evaluation(&mut self, t: &crate::eval::StageTimes) {
         self.pose_ms += t.pose_ms;
         self.skin_ms += t.skin_ms;
         self.bvh_ms += t.bvh_ms;
         self.trace_ms += t.trace_ms;
         self.features_ms += t.features_ms;
+    }
+
+    /// Adds another frame's times (wall times included, counts saturating).
+    pub fn add_frame(&mut self, t: &FrameTimes) {
+        self.total_ms += t.total_ms;
+        self.pose_ms += t.pose_ms;
+        self.skin_ms += t.skin_ms;
+        self.bvh_ms += t.bvh_ms;
+        self.trace_ms += t.trace_ms;
+        self.features_ms += t.features_ms;
+        self.evaluations_ms += t.evaluations_ms;
+        self.solve_ms += t.solve_ms;
+        self.evaluations = self.evaluations.saturating_add(t.evaluations);
     }
 }
 
