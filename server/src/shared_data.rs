@@ -86,10 +86,36 @@ impl SharedData {
         Ok(bytes)
     }
 
+    /// For tests: the located directory when every one of `files` is there. A missing
+    /// file fails (panics) under `CI`, which has them all; elsewhere this is `None`,
+    /// with the reason printed, and the caller skips.
+    pub fn for_tests(files: &[SharedFile]) -> Option<SharedData> {
+        let data = SharedData::locate(None);
+        if let Some(f) = files.iter().find(|f| !data.dir.join(f.path).is_file()) {
+            let full = data.dir.join(f.path);
+            assert!(
+                std::env::var_os("CI").is_none(),
+                "{} is missing; CI must have it",
+                full.display()
+            );
+            println!("skipping: {} not found", full.display());
+            return None;
+        }
+        Some(data)
+    }
+
     /// Whether every file is present (not checked).
     pub fn present(&self) -> bool {
         SharedFile::ALL
             .iter()
             .all(|f| self.dir.join(f.path).is_file())
     }
+}
+
+/// For tests: the verified bytes of the shared file at `path` (its path below the
+/// directory), or `None` where [`SharedData::for_tests`] skips. Other bytes always fail.
+pub fn test_bytes(path: &str) -> Option<Vec<u8>> {
+    let file = SharedFile::by_path(path).unwrap_or_else(|| panic!("{path}: not a shared file"));
+    let data = SharedData::for_tests(&[file])?;
+    Some(data.read(file).unwrap_or_else(|e| panic!("{e}")))
 }

@@ -10,19 +10,13 @@ use std::fmt::Write as _;
 use std::path::Path;
 
 use anyhow::{Context, Result};
-use viswarp_server::scenarios::mocap::{self, MocapAssets, MocapRun, SharedData, RATE_HZ};
+use viswarp_server::scenarios::mocap::{
+    self, percent as pct, MocapAssets, MocapRun, SharedData, RATE_HZ,
+};
 use viswarp_server::session::Mode;
 
 use super::output::Curves;
 use super::plot::plot_png;
-
-fn pct(x: f64) -> String {
-    if x.is_finite() {
-        format!("{:.0}%", x * 100.0)
-    } else {
-        "—".into()
-    }
-}
 
 /// Plays every mocap scenario and writes its plot; the HTML section.
 pub fn section(out: &Path, esc: fn(&str) -> String) -> Result<Option<String>> {
@@ -78,11 +72,8 @@ pub fn section(out: &Path, esc: fn(&str) -> String) -> Result<Option<String>> {
         );
         let _ = writeln!(
             rows,
-            "<tr><td><a href=\"#{id}\">{id}</a></td><td>{} · {} · {:+.0}° ×{}</td><td>{}</td><td>{} of {}</td><td class=n>{}</td><td class=n>{}</td><td class=n>{}</td><td class=n>{:.2}</td></tr>",
-            esc(s.character.label()),
-            esc(&s.clip.label()),
-            s.observer.yaw_deg,
-            s.observer.distance,
+            "<tr><td><a href=\"#{id}\">{id}</a></td><td>{}</td><td>{}</td><td>{} of {}</td><td class=n>{}</td><td class=n>{}</td><td class=n>{}</td><td class=n>{:.2}</td></tr>",
+            esc(&s.view_label()),
             esc(s.occluder.label()),
             esc(&s.goal.label()),
             esc(&setup.parts.join("+")),

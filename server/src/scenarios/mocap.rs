@@ -515,9 +515,33 @@ pub struct MocapSetup {
     pub units: Vec<StandardUnit>,
     /// The GLB of the occluder the suite wrote, if any.
     pub occluder_glb: Option<Vec<u8>>,
+    /// Per frame, the feature of the unwarped pose m(t).
+    pub unwarped: Vec<f64>,
+    /// Per frame, the feature of m(t) in the same scene without the occluder.
+    pub without: Vec<f64>,
+}
+
+/// A share as a whole percentage, `—` when undefined (no frame asked for a change).
+pub fn percent(x: f64) -> String {
+    if x.is_finite() {
+        format!("{:.0}%", x * 100.0)
+    } else {
+        "—".into()
+    }
 }
 
 impl MocapScenario {
+    /// `CesiumMan · CMU 13_26 · -30° ×1`: character, clip and observer.
+    pub fn view_label(&self) -> String {
+        format!(
+            "{} · {} · {:+.0}° ×{}",
+            self.character.label(),
+            self.clip.label(),
+            self.observer.yaw_deg,
+            self.observer.distance
+        )
+    }
+
     /// `coverage`, `h_extension`, … of the controlled feature.
     pub fn feature_label(&self) -> &'static str {
         self.feature.name()
@@ -651,6 +675,16 @@ impl MocapScenario {
             UnitSet::MovingArm => arm(side).to_vec(),
             UnitSet::BothArms => [arm(Side::Right), arm(Side::Left)].concat(),
         };
+        let query = FeatureQuery {
+            kind: self.feature,
+            mask,
+        };
+        // The same in every mode: measured once, by independent evaluations.
+        let measure = |sc: &Scene, pose: &[Transform]| {
+            evaluate(sc, pose, &camera, &[query], None).values[0].value
+        };
+        let unwarped = poses.iter().map(|p| measure(&scene, p)).collect();
+        let without = poses.iter().map(|p| measure(&open, p)).collect();
         Ok(MocapSetup {
             scene,
             open,
@@ -660,12 +694,11 @@ impl MocapScenario {
             start_s,
             camera,
             poses,
-            query: FeatureQuery {
-                kind: self.feature,
-                mask,
-            },
+            query,
             units,
             occluder_glb,
+            unwarped,
+            without,
         })
     }
 
@@ -674,14 +707,9 @@ impl MocapScenario {
         let scene = &setup.scene;
         let q = [setup.query];
         let unit_list = units(scene, &setup.units)?;
-        let measure = |sc: &Scene, pose: &[Transform]| {
-            evaluate(sc, pose, &setup.camera, &q, None).values[0].value
-        };
-        let without: Vec<f64> = setup
-            .poses
-            .iter()
-            .map(|p| measure(&setup.open, p))
-            .collect();
+        let measure =
+            |pose: &[Transform]| evaluate(scene, pose, &setup.camera, &q, None).values[0].value;
+        let without = &setup.without;
         let kind_at = |f: usize| -> TargetKind {
             if f >= CONTROL_FRAMES {
                 return TargetKind::FactorOfUnwarped(1.0);
@@ -715,8 +743,8 @@ impl MocapScenario {
                 session.set_targets(vec![target(f)])?;
             }
             let r = session.frame(scene, m, &setup.camera)?;
-            let warped = measure(scene, &r.warped);
-            let unwarped = measure(scene, m);
+            let warped = measure(&r.warped);
+            let unwarped = setup.unwarped[f];
             run.requested.push(match self.goal {
                 MocapGoal::WithoutOccluder | MocapGoal::Maximize => without[f],
                 MocapGoal::FactorOfUnwarped(k) => k * unwarped,

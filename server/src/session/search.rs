@@ -40,15 +40,15 @@ use crate::control::{
     backtrack, step, ControllerParams, Diagnostics, Merit, StepInput, Target, TargetKind,
 };
 use crate::error::Result;
-use crate::eval::{evaluate, FeatureQuery, StepRequest};
+use crate::eval::{evaluate, FeatureQuery, StageTimes, StepRequest};
 use crate::features::FeatureKind;
 use crate::rig::{apply_units, Transform};
 use crate::scene::Scene;
-use crate::trace::Camera;
+use crate::trace::{Camera, TraceStats};
 use std::time::Instant;
 
-/// Candidate evaluations per Jacobian iteration (full step, half step, chord or
-/// toward-zero steps).
+/// Candidate evaluations per Jacobian iteration (the law's step and its halves, then
+/// chord steps).
 pub const LINE_SEARCH_EVALUATIONS: usize = 3;
 
 /// One measured pose.
@@ -58,6 +58,22 @@ struct Measured {
     s: Vec<f64>,
     pixels: Vec<u64>,
     merit: Merit,
+}
+
+/// What a frame's evaluations cost: stage times, evaluation count, rays.
+#[derive(Default)]
+struct Tally {
+    times: FrameTimes,
+    rays: TraceStats,
+}
+
+impl Tally {
+    fn count(&mut self, t: &StageTimes, stats: &TraceStats, evaluations: u32) {
+        self.times.add_evaluation(t);
+        self.times.evaluations += evaluations;
+        self.rays.primary_rays += stats.primary_rays;
+        self.rays.shadow_rays += stats.shadow_rays;
+    }
 }
 
 /// A J row replaced by the silhouette surrogate.
@@ -74,15 +90,11 @@ impl WarpSession {
         pose: &[Transform],
         camera: &Camera,
         queries: &[FeatureQuery],
-        times: &mut FrameTimes,
-        rays: &mut (u64, u64),
+        tally: &mut Tally,
     ) -> Result<(Vec<f64>, Vec<u64>)> {
         if self.naive {
             let e = evaluate(scene, pose, camera, queries, self.previous.as_deref());
-            times.add_evaluation(&e.times);
-            times.evaluations += 1;
-            rays.0 += e.stats.primary_rays;
-            rays.1 += e.stats.shadow_rays;
+            tally.count(&e.times, &e.stats, 1);
             return Ok((
                 e.values.iter().map(|v| v.value).collect(),
                 e.values.iter().map(|v| v.perceived_pixels).collect(),
@@ -99,10 +111,7 @@ impl WarpSession {
             queries,
             previous: self.previous.as_deref(),
         })?;
-        times.add_evaluation(&v.times.reference);
-        times.evaluations += 1;
-        rays.0 += v.stats.primary_rays;
-        rays.1 += v.stats.shadow_rays;
+        tally.count(&v.times.reference, &v.stats, 1);
         Ok((
             v.center.iter().map(|o| o.value).collect(),
             v.center.iter().map(|o| o.perceived_pixels).collect(),
@@ -110,7 +119,7 @@ impl WarpSession {
     }
 
     /// s(θ) and the 2W perturbations s(θ ± h_k e_k).
-    #[allow(clippy::type_complexity, clippy::too_many_arguments)]
+    #[allow(clippy::type_complexity)]
     fn perturbation_values(
         &mut self,
         scene: &Scene,
@@ -118,15 +127,14 @@ impl WarpSession {
         camera: &Camera,
         queries: &[FeatureQuery],
         unit_h: &[f64],
-        times: &mut FrameTimes,
-        rays: &mut (u64, u64),
+        tally: &mut Tally,
     ) -> Result<(Vec<f64>, Vec<u64>, Vec<f64>, Vec<f64>)> {
         let w = self.config.units.len();
         let q = queries.len();
         if self.naive {
             let mut pose = m.to_vec();
             apply_units(m, &self.config.units, &self.omega, &mut pose);
-            let (s, px) = self.probe_values(scene, &pose, camera, queries, times, rays)?;
+            let (s, px) = self.probe_values(scene, &pose, camera, queries, tally)?;
             let (mut s_plus, mut s_minus) = (vec![0.0; w * q], vec![0.0; w * q]);
             for k in 0..w {
                 for (sign, out) in [(1.0, &mut s_plus), (-1.0, &mut s_minus)] {
@@ -134,10 +142,7 @@ impl WarpSession {
                     o[k] += sign * unit_h[k];
                     apply_units(m, &self.config.units, &o, &mut pose);
                     let e = evaluate(scene, &pose, camera, queries, self.previous.as_deref());
-                    times.add_evaluation(&e.times);
-                    times.evaluations += 1;
-                    rays.0 += e.stats.primary_rays;
-                    rays.1 += e.stats.shadow_rays;
+                    tally.count(&e.times, &e.stats, 1);
                     for (j, v) in e.values.iter().enumerate() {
                         out[k * q + j] = v.value;
                     }
@@ -156,11 +161,8 @@ impl WarpSession {
             queries,
             previous: self.previous.as_deref(),
         })?;
-        times.add_evaluation(&v.times.reference);
-        times.add_evaluation(&v.times.perturbations);
-        times.evaluations += 1 + 2 * w as u32;
-        rays.0 += v.stats.primary_rays;
-        rays.1 += v.stats.shadow_rays;
+        tally.count(&v.times.reference, &v.stats, 1 + 2 * w as u32);
+        tally.times.add_evaluation(&v.times.perturbations);
         Ok((
             v.center.iter().map(|o| o.value).collect(),
             v.center.iter().map(|o| o.perceived_pixels).collect(),
@@ -192,16 +194,14 @@ impl WarpSession {
         };
         let (w, q) = (self.config.units.len(), queries.len());
         let start = self.omega.clone();
-        let mut times = FrameTimes::default();
-        let mut rays = (0u64, 0u64);
+        let mut tally = Tally::default();
         let units = self.config.units.clone();
         let limits = self.limits.clone();
 
         // s(m(t)): for relative targets, for the report, and as the ω = 0 fallback.
         let te = Instant::now();
-        let (unwarped, unwarped_px) =
-            self.probe_values(scene, m, camera, &queries, &mut times, &mut rays)?;
-        times.evaluations_ms += te.elapsed().as_secs_f64() * 1e3;
+        let (unwarped, unwarped_px) = self.probe_values(scene, m, camera, &queries, &mut tally)?;
+        tally.times.evaluations_ms += te.elapsed().as_secs_f64() * 1e3;
 
         let masks: Vec<_> = queries.iter().map(|q| q.mask).collect();
         let parts = PartPoints::new(scene, &masks);
@@ -217,9 +217,9 @@ impl WarpSession {
             let unit_h = unit_steps(&speeds, params.h_rad);
 
             let te = Instant::now();
-            let (s0, px0, mut s_plus, mut s_minus) = self
-                .perturbation_values(scene, m, camera, &queries, &unit_h, &mut times, &mut rays)?;
-            times.evaluations_ms += te.elapsed().as_secs_f64() * 1e3;
+            let (s0, px0, mut s_plus, mut s_minus) =
+                self.perturbation_values(scene, m, camera, &queries, &unit_h, &mut tally)?;
+            tally.times.evaluations_ms += te.elapsed().as_secs_f64() * 1e3;
 
             let s_star: Vec<f64> = targets
                 .iter()
@@ -247,8 +247,9 @@ impl WarpSession {
                 if moved {
                     continue;
                 }
-                let pts = kin.projected(&self.omega, &parts, i, camera);
                 let world = kin.world(&self.omega, &parts, i);
+                let pts: Vec<(f32, f32)> =
+                    world.iter().filter_map(|p| camera.project(*p)).collect();
                 let depth = world
                     .iter()
                     .map(|p| (*p - camera.position).length())
@@ -312,7 +313,7 @@ impl WarpSession {
                 },
                 unit_h: Some(&unit_h),
             })?;
-            times.solve_ms += ts.elapsed().as_secs_f64() * 1e3;
+            tally.times.solve_ms += ts.elapsed().as_secs_f64() * 1e3;
 
             // 4. Accept or backtrack.
             let mut held = here;
@@ -325,8 +326,7 @@ impl WarpSession {
                              surrogate: &mut dyn FnMut(&[f64]) -> f64|
              -> Result<bool> {
                 apply_units(m, &units, &candidate, &mut pose);
-                let (s, px) =
-                    session.probe_values(scene, &pose, camera, &queries, &mut times, &mut rays)?;
+                let (s, px) = session.probe_values(scene, &pose, camera, &queries, &mut tally)?;
                 let merit = Merit::new(
                     &targets,
                     &s_star,
@@ -401,7 +401,7 @@ impl WarpSession {
                 budget -= 1;
                 accepted = tried(self, &mut held, next.omega, &mut surrogate)?;
             }
-            times.evaluations_ms += te.elapsed().as_secs_f64() * 1e3;
+            tally.times.evaluations_ms += te.elapsed().as_secs_f64() * 1e3;
             // Still worse than no warp: take the unwarped pose (already measured, no
             // evaluation). The warp never makes a frame worse than the animation itself;
             // the price is a jump back to it when the motion turns the warp against the
@@ -432,10 +432,10 @@ impl WarpSession {
         apply_units(m, &units, &self.omega, &mut warped);
         if self.needs_motion_mask() {
             let e = evaluate(scene, &warped, camera, &queries, None);
-            times.evaluations += 1;
+            tally.times.evaluations += 1;
             self.previous = Some(e.samples.perceived_parts());
         }
-        times.total_ms = t0.elapsed().as_secs_f64() * 1e3;
+        tally.times.total_ms = t0.elapsed().as_secs_f64() * 1e3;
         let report = self.config.report_unwarped || targets.iter().any(Target::needs_unwarped);
         Ok(FrameResult {
             delta_omega: self.omega.iter().zip(&start).map(|(a, b)| a - b).collect(),
@@ -448,9 +448,9 @@ impl WarpSession {
             unwarped_pixels: report.then_some(unwarped_px),
             diagnostics,
             iterations,
-            times,
-            primary_rays: rays.0,
-            shadow_rays: rays.1,
+            times: tally.times,
+            primary_rays: tally.rays.primary_rays,
+            shadow_rays: tally.rays.shadow_rays,
         })
     }
 }

@@ -16,22 +16,6 @@ mod serve;
 mod step;
 mod units;
 
-/// A third-party asset of `../shared/data` by its path there, checked by SHA-256.
-/// Missing: a failure under `CI` (which has the files), elsewhere `None` with the reason
-/// printed, and the caller skips. Present with other bytes: always a failure.
-pub fn shared(path: &str) -> Option<Vec<u8>> {
-    use viswarp_server::shared_data::{SharedData, SharedFile};
-    let file = SharedFile::by_path(path).unwrap_or_else(|| panic!("{path}: not a shared file"));
-    let data = SharedData::locate(None);
-    let full = data.dir.join(file.path);
-    if !full.is_file() {
-        assert!(
-            std::env::var_os("CI").is_none(),
-            "{} is missing; CI must have it",
-            full.display()
-        );
-        println!("skipping: {} not found", full.display());
-        return None;
-    }
-    Some(data.read(file).unwrap_or_else(|e| panic!("{e}")))
-}
+/// A third-party asset of `../shared/data` by its path there, checked by SHA-256: a
+/// failure under `CI` when missing, else `None` and the caller skips.
+pub use viswarp_server::shared_data::test_bytes as shared;

@@ -101,21 +101,25 @@ fn mocap_zero_jacobian_column_moves_only_by_the_null_space_pull() {
     assert!(bad.unwrap_err().to_string().contains("unit_h[1]"));
 }
 
-fn data() -> Option<SharedData> {
-    // Every file through the harness's one policy (a failure under CI when missing).
-    for f in viswarp_server::shared_data::SharedFile::ALL {
-        crate::shared(f.path)?;
-    }
-    Some(SharedData::locate(None))
+/// The suite's assets, loaded (and checked) once for every test of this file.
+fn assets() -> Option<&'static MocapAssets> {
+    static ASSETS: std::sync::OnceLock<Option<MocapAssets>> = std::sync::OnceLock::new();
+    ASSETS
+        .get_or_init(|| {
+            let data = SharedData::for_tests(&viswarp_server::shared_data::SharedFile::ALL)?;
+            Some(
+                MocapAssets::load(&data)
+                    .expect("the suite's assets load and match their checksums"),
+            )
+        })
+        .as_ref()
 }
 
 /// (paper, viswarp) metrics of one suite scenario.
 fn play(id: &str) -> Option<(MocapMetrics, MocapMetrics)> {
-    let data = data()?;
-    let assets =
-        MocapAssets::load(&data).expect("the suite's assets load and match their checksums");
+    let assets = assets()?;
     let s = mocap::find(id).unwrap();
-    let setup = s.setup(&assets).unwrap();
+    let setup = s.setup(assets).unwrap();
     assert_eq!(
         setup.poses.len(),
         mocap::CONTROL_FRAMES + mocap::RELEASE_FRAMES

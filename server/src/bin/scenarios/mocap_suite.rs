@@ -5,7 +5,8 @@ use plotters::style::FontStyle;
 use std::fmt::Write as _;
 use std::path::Path;
 use viswarp_server::scenarios::mocap::{
-    self, MocapAssets, MocapMetrics, MocapRun, MocapScenario, SharedData, CONTROL_FRAMES,
+    self, percent as pct, MocapAssets, MocapMetrics, MocapRun, MocapScenario, SharedData,
+    CONTROL_FRAMES,
 };
 use viswarp_server::scenarios::mode_label;
 use viswarp_server::session::Mode;
@@ -22,14 +23,6 @@ pub struct Options<'a> {
 }
 
 const MODES: [Mode; 4] = [Mode::None, Mode::SfAdaptation, Mode::Paper, Mode::Viswarp];
-
-fn pct(x: f64) -> String {
-    if x.is_nan() {
-        "—".into()
-    } else {
-        format!("{:.0}%", x * 100.0)
-    }
-}
 
 fn metrics_json(id: &str, m: &MocapMetrics) -> serde_json::Value {
     let num = |x: f64| {
@@ -146,13 +139,7 @@ pub fn run(o: &Options) -> Result<()> {
         );
         rows.push(vec![
             s.id.to_string(),
-            format!(
-                "{} · {} · {:+.0}° ×{}",
-                s.character.label(),
-                s.clip.label(),
-                s.observer.yaw_deg,
-                s.observer.distance
-            ),
+            s.view_label(),
             s.occluder.label().to_string(),
             format!("{} of {}", s.goal.label(), setup.parts.join("+")),
             pct(sf.closure_from_frame_10),
