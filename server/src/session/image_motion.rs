@@ -190,24 +190,25 @@ impl<'a> Kinematics<'a> {
         let mut o = omega.to_vec();
         (0..omega.len())
             .map(|k| {
-                // One forward kinematics per side, every target's points from it.
-                let mut side = |this: &mut Self, sign: f64| -> Vec<Vec<(f32, f32)>> {
+                // One forward kinematics per side, every target's points from it; a
+                // point counts only where both sides project (in front of the camera).
+                let mut side = |this: &mut Self, sign: f64| -> Vec<Vec3> {
                     o[k] = omega[k] + sign * D;
                     this.pose(&o);
                     o[k] = omega[k];
-                    (0..targets)
-                        .map(|q| this.projected_as_posed(parts, q, camera))
-                        .collect()
+                    let mut all = Vec::new();
+                    for q in 0..targets {
+                        parts.world(q, this.scene, &this.model, &mut this.points);
+                        all.extend_from_slice(&this.points);
+                    }
+                    all
                 };
                 let (a, b) = (side(self, 1.0), side(self, -1.0));
-                let mut speed = 0.0f64;
-                for (ta, tb) in a.iter().zip(&b) {
-                    for (pa, pb) in ta.iter().zip(tb) {
-                        let d = ((pa.0 - pb.0) as f64).hypot((pa.1 - pb.1) as f64);
-                        speed = speed.max(d / (2.0 * D));
-                    }
-                }
-                speed
+                a.iter()
+                    .zip(&b)
+                    .filter_map(|(pa, pb)| Some((camera.project(*pa)?, camera.project(*pb)?)))
+                    .map(|(pa, pb)| ((pa.0 - pb.0) as f64).hypot((pa.1 - pb.1) as f64) / (2.0 * D))
+                    .fold(0.0f64, f64::max)
             })
             .collect()
     }
