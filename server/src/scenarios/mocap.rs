@@ -502,8 +502,6 @@ fn parts_centre(scene: &Scene, model: &[Mat4], parts: &[&str]) -> Option<Vec3> {
 /// Everything a scenario is played on.
 pub struct MocapSetup {
     pub scene: Scene,
-    /// The same scene without the occluder.
-    pub open: Scene,
     pub clip: String,
     pub side: Side,
     pub parts: Vec<&'static str>,
@@ -687,7 +685,6 @@ impl MocapScenario {
         let without = poses.iter().map(|p| measure(&open, p)).collect();
         Ok(MocapSetup {
             scene,
-            open,
             clip,
             side,
             parts,
