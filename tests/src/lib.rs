@@ -199,7 +199,7 @@ impl Drop for ServerProcess {
 
 /// A third-party test asset of `../shared/data` by its path there, checked by SHA-256: a
 /// failure under `CI` when missing, else `None` and the caller skips.
-pub use viswarp_server::shared_data::test_bytes as shared_data;
+pub use viswarp_engine::shared_data::test_bytes as shared_data;
 
 impl ServerProcess {
     /// Starts the server listening on `addr` (e.g. the `addr` of a server that was

@@ -1,5 +1,3 @@
 //! The viswarp-client test harness (one binary): the library against a mock
-//! `WarpService` (`mock_server`), and the `viswarp` CLI against an in-process server
-//! (`cli`, with the `embedded` feature).
-mod cli;
+//! `WarpService` (`mock_server`). The `viswarp` CLI has its own in viswarp-cli.
 mod mock_server;

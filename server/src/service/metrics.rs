@@ -17,7 +17,6 @@
 //! and brings no HTTP stack of its own: the endpoint below is a few lines of the hyper
 //! the gRPC server already links.
 use super::state::State;
-use crate::session::FrameTimes;
 use bytes::Bytes;
 use http::{header, Method, Request, Response, StatusCode};
 use http_body_util::Full;
@@ -30,6 +29,7 @@ use std::collections::HashMap;
 use std::sync::{Arc, LazyLock};
 use std::time::Duration;
 use tokio::net::TcpListener;
+use viswarp_engine::session::FrameTimes;
 
 /// Buckets of `viswarp_control_step_seconds`: stages range from tens of microseconds
 /// (pose) to seconds (a large raster's trace).

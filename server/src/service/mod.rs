@@ -2,23 +2,28 @@
 //! reflection, and [`serve`], which runs them on a listener until shutdown.
 //!
 //! Enters: requests (HTTP/2 gRPC; with [`ServerConfig::grpc_web`] also gRPC-Web over
-//! HTTP/1.1). Leaves: responses, or statuses mapped once from
-//! [`crate::error::EngineError`] (see `status.rs`); Prometheus metrics on an optional
-//! second listener ([`metrics`]); one tracing span per RPC ([`rpc_layer`]).
+//! HTTP/1.1). Leaves: responses, or statuses (`status.rs`: request checks name their
+//! field, engine errors are mapped once); Prometheus metrics on an optional second
+//! listener ([`metrics`]); one tracing span per RPC ([`rpc_layer`]).
+//!
+//! One module per service and one file per RPC (mini-redis's `cmd/`): [`assets`],
+//! [`scenes`], [`perception`], [`warp`]. Each RPC file parses its request
+//! (`parse.rs` holds the shared parsers), calls the engine and replies (`reply.rs`
+//! holds the engine → proto conversions). `state.rs` is the shared store.
 
 mod assets;
-mod convert;
-mod info;
 pub mod metrics;
+mod parse;
 mod perception;
+mod reply;
 pub mod rpc_layer;
 mod scenes;
 mod state;
 mod status;
 mod warp;
 
-pub use perception::part_colour;
 pub use state::State;
+pub use viswarp_engine::export::image::part_colour;
 
 use std::future::Future;
 use std::sync::Arc;
@@ -115,7 +120,7 @@ pub async fn serve(
 pub enum ServeError {
     /// The built-in assets and scenes did not load.
     #[error("loading the built-in scenes: {0}")]
-    Builtins(#[from] crate::error::EngineError),
+    Builtins(#[from] viswarp_engine::error::EngineError),
     /// The task loading them died.
     #[error("the built-in loader task failed: {0}")]
     Loader(#[from] tokio::task::JoinError),
@@ -125,6 +130,22 @@ pub enum ServeError {
     /// The transport failed (accepting or serving connections).
     #[error("gRPC transport: {0}")]
     Transport(#[from] tonic::transport::Error),
+}
+
+/// Runs CPU-bound work off the async runtime, bounded by the evaluation semaphore.
+async fn run_blocking<T: Send + 'static>(
+    state: &State,
+    f: impl FnOnce() -> T + Send + 'static,
+) -> Result<T, tonic::Status> {
+    let _permit = state
+        .evaluations
+        .clone()
+        .acquire_owned()
+        .await
+        .map_err(|_| tonic::Status::unavailable("server is shutting down"))?;
+    tokio::task::spawn_blocking(f)
+        .await
+        .map_err(|e| tonic::Status::internal(format!("evaluation task failed: {e}")))
 }
 
 /// [`serve`], plus `GET /metrics` on `metrics_listener` when given.

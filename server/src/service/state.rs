@@ -1,15 +1,17 @@
 //! Shared server state (mini-redis's `db`): the asset library, the scenes, and the
 //! semaphore that bounds concurrent evaluations.
-use super::convert::ResolvedFeature;
-use crate::error::{EngineError, Result};
-use crate::scene::library::AssetLibrary;
-use crate::scene::Scene;
-use crate::session::WarpSession;
+use super::parse::ResolvedFeature;
+use super::status::{invalid, not_found, Result};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, RwLock};
 use std::time::{Duration, Instant};
 use tokio::sync::Semaphore;
+use tonic::Status;
+use viswarp_engine::error::EngineError;
+use viswarp_engine::scene::library::AssetLibrary;
+use viswarp_engine::scene::Scene;
+use viswarp_engine::session::WarpSession;
 use viswarp_proto::v1 as pb;
 
 /// Scenes a client may create.
@@ -33,7 +35,7 @@ pub struct SessionInner {
     /// The last clip time, continued by `dt_s` when a frame has no pose.
     pub clip: Option<pb::ClipTime>,
     /// The last frame's camera, used when a frame leaves `camera` unset.
-    pub camera: Option<crate::trace::Camera>,
+    pub camera: Option<viswarp_engine::trace::Camera>,
 }
 
 impl SessionSlot {
@@ -70,7 +72,7 @@ pub struct State {
 
 impl State {
     /// Loads the built-in assets and scenes (each static BVH is built here, once).
-    pub fn with_builtins(max_concurrent_evaluations: usize) -> Result<State> {
+    pub fn with_builtins(max_concurrent_evaluations: usize) -> Result<State, EngineError> {
         let (lib, scenes) = AssetLibrary::with_builtins()?;
         Ok(State {
             assets: RwLock::new(lib),
@@ -99,7 +101,7 @@ impl State {
         self.reap_sessions();
         let mut map = self.sessions.lock().expect("sessions lock");
         if map.len() >= MAX_SESSIONS {
-            return Err(EngineError::ResourceExhausted(format!(
+            return Err(Status::resource_exhausted(format!(
                 "at most {MAX_SESSIONS} open warp sessions"
             )));
         }
@@ -117,7 +119,7 @@ impl State {
         let mut map = self.sessions.lock().expect("sessions lock");
         let expired = match map.get(id) {
             None => {
-                return Err(EngineError::not_found(
+                return Err(not_found(
                     "session_id",
                     format!("session '{id}' not found (closed or expired)"),
                 ))
@@ -129,10 +131,7 @@ impl State {
         };
         if expired {
             map.remove(id);
-            return Err(EngineError::not_found(
-                "session_id",
-                format!("session '{id}' expired"),
-            ));
+            return Err(not_found("session_id", format!("session '{id}' expired")));
         }
         Ok(map[id].clone())
     }
@@ -143,7 +142,7 @@ impl State {
 
     pub fn scene(&self, id: &str, field: &str) -> Result<Arc<Scene>> {
         if id.is_empty() {
-            return Err(EngineError::invalid(field, "is required"));
+            return Err(invalid(field, "is required"));
         }
         self.scenes
             .read()
@@ -151,6 +150,6 @@ impl State {
             .iter()
             .find(|s| s.id == id)
             .cloned()
-            .ok_or_else(|| EngineError::not_found(field, format!("scene '{id}' not found")))
+            .ok_or_else(|| not_found(field, format!("scene '{id}' not found")))
     }
 }

@@ -1,22 +1,115 @@
-//! The one place engine errors become gRPC statuses.
-use crate::error::EngineError;
+//! The one place errors become gRPC statuses.
+//!
+//! Request checks in the service answer with [`invalid`] / [`not_found`] and name the
+//! request field themselves. Engine errors name an engine [`Input`] and a path inside it;
+//! [`engine_status`] maps them once: the caller says where the request carries each input
+//! (its [`Fields`]), and the engine's names for a scene's make-up are renamed to the
+//! contract's (`node_overrides` → `node_transforms`, …).
 use tonic::{Code, Status};
 use tonic_types::{ErrorDetails, StatusExt};
+use viswarp_engine::error::{EngineError, Input, InputPath};
 
-impl From<EngineError> for Status {
-    fn from(e: EngineError) -> Status {
-        match &e {
-            EngineError::InvalidArgument { field, message } => {
-                let details =
-                    ErrorDetails::with_bad_request_violation(field.clone(), message.clone());
-                Status::with_error_details(Code::InvalidArgument, e.to_string(), details)
-            }
-            EngineError::NotFound { .. } => Status::not_found(e.to_string()),
-            EngineError::Unimplemented(_) => Status::unimplemented(e.to_string()),
-            EngineError::AlreadyExists { .. } => Status::already_exists(e.to_string()),
-            EngineError::FailedPrecondition(_) => Status::failed_precondition(e.to_string()),
-            EngineError::ResourceExhausted(_) => Status::resource_exhausted(e.to_string()),
-            EngineError::Import(_) => Status::invalid_argument(e.to_string()),
+pub(crate) type Result<T, E = Status> = std::result::Result<T, E>;
+
+/// INVALID_ARGUMENT naming `field`, with a `BadRequest` field violation.
+pub(crate) fn invalid(field: impl Into<String>, message: impl Into<String>) -> Status {
+    let (field, message) = (field.into(), message.into());
+    let details = ErrorDetails::with_bad_request_violation(field.clone(), message.clone());
+    Status::with_error_details(
+        Code::InvalidArgument,
+        format!("{field}: {message}"),
+        details,
+    )
+}
+
+/// NOT_FOUND naming `field`.
+pub(crate) fn not_found(field: impl Into<String>, message: impl Into<String>) -> Status {
+    Status::not_found(format!("{}: {}", field.into(), message.into()))
+}
+
+/// Where a request carries the engine's inputs: `(input, field path)` pairs. An input not
+/// listed is reported under its engine name.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct Fields(Vec<(Input, String)>);
+
+impl Fields {
+    pub(crate) fn new() -> Self {
+        Fields::default()
+    }
+
+    /// `input` sits at `field` in this request.
+    pub(crate) fn at(mut self, input: Input, field: impl Into<String>) -> Self {
+        self.0.push((input, field.into()));
+        self
+    }
+
+    /// The request field path of an engine input path.
+    pub(crate) fn path(&self, at: &InputPath) -> String {
+        let path = rename(at.input, &at.path);
+        match self.0.iter().find(|(i, _)| *i == at.input) {
+            Some((_, root)) => format!("{root}{path}"),
+            None => format!("{}{path}", at.input),
         }
+    }
+}
+
+/// The contract's names for the engine's scene fields (the first path segment).
+const RENAMES: &[(Input, &str, &str)] = &[
+    (Input::Scene, "character", "character_asset_id"),
+    (Input::Scene, "environments", "environment_asset_ids"),
+    (Input::Scene, "clip_assets", "clip_asset_ids"),
+    (Input::Scene, "role_overrides", "roles"),
+    (Input::Scene, "node_overrides", "node_transforms"),
+    (Input::Scene, "parts", "part_tags"),
+    (Input::SceneChanges, "node_overrides", "node_transforms"),
+];
+
+fn rename(input: Input, path: &str) -> String {
+    for (i, from, to) in RENAMES {
+        if *i != input {
+            continue;
+        }
+        if let Some(rest) = path.strip_prefix('.').and_then(|p| p.strip_prefix(from)) {
+            if rest.is_empty() || rest.starts_with(['.', '[']) {
+                return format!(".{to}{rest}");
+            }
+        }
+    }
+    path.to_owned()
+}
+
+/// The status an engine error answers with, its field paths placed by `fields`.
+pub(crate) fn engine_status(e: EngineError, fields: &Fields) -> Status {
+    match e {
+        EngineError::InvalidInput { at, message } => invalid(fields.path(&at), message),
+        EngineError::NotFound { at, message } => not_found(fields.path(&at), message),
+        EngineError::FailedPrecondition(m) => Status::failed_precondition(m),
+        EngineError::ResourceExhausted(m) => Status::resource_exhausted(m),
+        e @ EngineError::Import(_) => Status::invalid_argument(e.to_string()),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fields_place_and_rename_engine_paths() {
+        let f = Fields::new()
+            .at(Input::Targets, "config.targets")
+            .at(Input::SceneChanges, "frame.scene_changes");
+        let t = Input::Targets.index(2).field("weight");
+        assert_eq!(f.path(&t), "config.targets[2].weight");
+        let n = Input::SceneChanges
+            .field("node_overrides")
+            .index(1)
+            .field("node");
+        assert_eq!(f.path(&n), "frame.scene_changes.node_transforms[1].node");
+        let c = Input::Scene.field("characterless");
+        assert_eq!(f.path(&c), "scene.characterless");
+        assert_eq!(
+            f.path(&Input::Controller.field("h_rad")),
+            "controller.h_rad"
+        );
     }
 }

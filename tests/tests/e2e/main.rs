@@ -81,7 +81,7 @@ async fn rendered_mask_count(client: &Client, scene: &str, parts: &[&str]) -> u6
 /// An independent reference: brute-force f64 Möller–Trumbore over every triangle
 /// (no BVH), counting pixels whose closest hit belongs to `part`.
 fn brute_force_count(scene_id: &str, part: &str) -> u64 {
-    use viswarp_server::scene::library::AssetLibrary;
+    use viswarp_engine::scene::{library::AssetLibrary, BvhUpdate};
     let (_lib, scenes) = AssetLibrary::with_builtins().unwrap();
     let scene = scenes.iter().find(|s| s.id == scene_id).unwrap();
     // With τ = 0 and ambient > 0 every hit with positive albedo is perceived, so the
@@ -90,7 +90,8 @@ fn brute_force_count(scene_id: &str, part: &str) -> u64 {
     let mut locals = scene.rest_pose();
     let clip = scene.character.clip("wave_right").unwrap();
     clip.sample(0.5, &mut locals);
-    let posed = scene.pose_character(&locals);
+    let bvh = scene.character_bvh(BvhUpdate::default());
+    let posed = scene.pose_character(&locals, bvh).0.set;
     let pid = scene.part_id(part).unwrap();
     let tris: Vec<([DVec3; 3], bool)> = posed
         .tris
@@ -220,7 +221,7 @@ fn builtins_are_listed_with_parts_and_clips() {
         let b = client.list_builtins().await.unwrap();
         assert_eq!(builtin_scene_ids(&b), BUILTIN_SCENES);
         for s in &b.scenes {
-            for p in viswarp_server::scene::PART_VOCABULARY {
+            for p in viswarp_engine::scene::PART_VOCABULARY {
                 assert!(s.parts.iter().any(|x| x == p), "part {p} in {:?}", s.parts);
             }
             let clips: Vec<&str> = s.clips.iter().map(|c| c.name.as_str()).collect();
@@ -1297,8 +1298,8 @@ fn warp_step_is_the_unary_twin_and_sessions_close() {
 
 #[test]
 fn warp_clip_exports_a_valid_gltf_and_bvh() {
-    use viswarp_server::scene::bvh::parse_bvh;
-    use viswarp_server::scene::import::import_gltf;
+    use viswarp_engine::scene::bvh::parse_bvh;
+    use viswarp_engine::scene::import::import_gltf;
     let server = ServerProcess::start().unwrap();
     rt().block_on(async {
         let client = server.client().await.unwrap();

@@ -471,7 +471,7 @@ fn warp_clip_with_an_uploaded_bvh_clip_asset() {
         // The first (only) clip of the asset, named after the file; 1 s at 10 Hz.
         assert_eq!(reply.frames.len(), 11);
         assert_eq!(reply.frame_rate_hz, 10.0);
-        let glb = viswarp_server::scene::import::import_gltf(&reply.gltf).expect("GLB imports");
+        let glb = viswarp_engine::scene::import::import_gltf(&reply.gltf).expect("GLB imports");
         assert!(
             glb.clips.iter().any(|c| c.name == "raise_right_warped"),
             "{:?}",

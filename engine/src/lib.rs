@@ -1,0 +1,55 @@
+//! viswarp-engine: measure what an observer sees of a character, and warp its motion.
+//!
+//! Data flows one way — import → scene → rig → evaluation (trace, features) → control →
+//! session — and the modules are layered so that each uses only the ones listed before
+//! it (a test holds the code to this order, docs/design.md §6):
+//!
+//! - [`error`]: what failed and in which engine input ([`error::Input`]);
+//! - [`trace`]: cameras and camera tracks, obvhs BVHs, shading, the per-pixel sample
+//!   buffer (flat kernels that know no scene);
+//! - [`features`]: the estimators over a sample buffer (coverage, extensions, motion
+//!   coverage, visibility, centroids);
+//! - [`control`]: the pure solve (Jacobian, damped least squares, clamps, merit);
+//! - [`rig`]: skeleton, forward kinematics, skinning, clips, humanoid roles,
+//!   retargeting, the warping units;
+//! - [`scene`]: glTF/BVH import, the built-in assets, the runtime [`scene::Scene`];
+//! - [`export`]: warped clips as glTF or BVH, traced frames as PNG;
+//! - [`eval`]: one evaluation, pose to feature values, and the control step's exact
+//!   perturbation evaluator;
+//! - [`session`]: a warping session frame after frame (the controllers), and
+//!   [`session::offline`], the frame loop that plays a session over a clip and a
+//!   camera path (WarpClip and the scenario runners both use it);
+//! - [`shared_data`] and [`scenarios`]: the third-party test assets by checksum, the
+//!   paper's case studies and the real-mocap suite, run offline.
+//!
+//! The engine knows no gRPC: `viswarp-server` parses requests, calls it, and maps its
+//! [`error::EngineError`] to status codes once. The design (feature definitions, units,
+//! the control law, why the step evaluator is exact, the layering) is in `docs/design.md`.
+//!
+//! ```
+//! use viswarp_engine::{eval::{evaluate, FeatureQuery}, features::FeatureKind, scene::library::AssetLibrary, trace::Camera};
+//! use glam::Vec3;
+//! let (_assets, scenes) = AssetLibrary::with_builtins().unwrap();
+//! let scene = scenes.iter().find(|s| s.name == "open_room").unwrap();
+//! let head = [scene.part_id("head").unwrap()].into_iter().collect();
+//! let camera = Camera::look_at(Vec3::new(0.0, 1.5, 3.2), Vec3::new(0.0, 1.25, 0.0), Vec3::Y, 50.0, 64, 64);
+//! let eval = evaluate(scene, &scene.rest_pose(), &camera, &[FeatureQuery { kind: FeatureKind::Coverage, mask: head }], None);
+//! assert!(eval.values[0].value > 0.0);
+//! ```
+
+pub mod control;
+pub mod error;
+pub mod eval;
+pub mod export;
+pub mod features;
+pub mod rig;
+pub mod scenarios;
+pub mod scene;
+pub mod session;
+pub mod shared_data;
+pub mod trace;
+
+/// Milliseconds since `since` (the stage timings every evaluation reports).
+pub(crate) fn ms(since: std::time::Instant) -> f64 {
+    since.elapsed().as_secs_f64() * 1e3
+}

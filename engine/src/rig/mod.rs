@@ -1,0 +1,25 @@
+//! Skeletons, poses and skinning: the runtime half of the character.
+//!
+//! Enters: a [`Skeleton`] (joints ordered parents-first, rest local transforms),
+//! local poses (one [`Transform`] per joint) and skinned meshes. Leaves: model-space
+//! joint matrices and skinned vertex positions, written into caller-owned buffers.
+
+mod clip;
+mod retarget;
+pub mod roles;
+mod skeleton;
+mod skin;
+mod units;
+
+pub use clip::{Clip, Interpolation, Track, TrackValues, MAX_KEY_RATE_HZ};
+pub use retarget::{
+    model_positions, model_rotations, rest_locals, retarget_clip, MAX_RETARGET_KEYS,
+    REST_FADE_AWAY_DEG,
+};
+pub use skeleton::{local_to_model, Skeleton, Transform};
+pub use skin::{skin_positions, skin_vertex, SkinnedMesh};
+pub use units::{
+    affected_from, apply_units, custom_unit, standard_unit, standard_units, try_apply_units,
+    AxisFrame, DofFrame, StandardUnit, UnitDof, WarpUnit, CUSTOM_MAX_RAD, CUSTOM_MIN_RAD,
+    MAX_UNIT_DOFS,
+};

@@ -1,0 +1,25 @@
+//! Ray tracing: camera rays, triangle BVHs, shading and the per-pixel sample buffer.
+//!
+//! Enters: a [`TriangleSet`] for the static environment (built once per scene) and one
+//! for the posed character (built per evaluation), lights, perception settings and a
+//! [`Camera`]. Leaves: a [`SampleBuffer`] holding, per pixel, the part id of the closest
+//! hit, its luminance and whether it passes the luminance threshold.
+
+mod camera;
+mod camera_track;
+mod raster;
+mod texture;
+mod triangles;
+
+pub use camera::{Camera, CameraError, MAX_RASTER_SIDE};
+pub use camera_track::{CameraKey, CameraPath, CameraTrack, KeyView, MAX_CAMERA_KEYS};
+pub use raster::{
+    lit_with_bounds, shadow_segments_meet, trace_isolated, trace_isolated_in, trace_samples,
+    trace_samples_in, Light, LightKind, LitDecision, Perception, PixelWindow, SampleBuffer,
+    TraceStats,
+};
+pub use texture::AlbedoTexture;
+pub use triangles::{
+    PartId, PartMask, TriangleSet, TriangleSetBuilder, PART_BACKGROUND, PART_ENVIRONMENT,
+    PART_FIRST,
+};

@@ -1,0 +1,19 @@
+//! ListAssets: every asset, or those of one format.
+use super::super::reply::{asset_infos, format_code};
+use super::super::state::State;
+use super::super::status::Result;
+use std::sync::Arc;
+use tonic::{Request, Response};
+use viswarp_proto::v1 as pb;
+
+pub(super) async fn list_assets(
+    state: &Arc<State>,
+    request: Request<pb::ListAssetsRequest>,
+) -> Result<Response<pb::ListAssetsResponse>> {
+    let want = request.get_ref().format;
+    let assets = asset_infos(state, |a| want == 0 || format_code(a.format) == want);
+    Ok(Response::new(pb::ListAssetsResponse {
+        assets,
+        next_page_token: String::new(),
+    }))
+}

@@ -1,0 +1,145 @@
+//! UploadAsset (client stream): a header, then chunks of at most [`MAX_CHUNK_BYTES`];
+//! the bytes are checked against the header (size, SHA-256), imported off the async
+//! threads and stored content-addressed (`sha256:<hex>`).
+use super::super::parse;
+use super::super::reply::asset_info;
+use super::super::state::{State, MAX_USER_ASSETS};
+use super::super::status::{engine_status, invalid, Fields, Result};
+use super::{MAX_ASSET_BYTES, MAX_CHUNK_BYTES};
+use std::sync::Arc;
+use tokio_stream::StreamExt;
+use tonic::{Request, Response, Status, Streaming};
+use viswarp_engine::error::Input;
+use viswarp_engine::scene::library::{import_asset_with, sha256_hex, AssetFormat, ImportOptions};
+use viswarp_proto::v1 as pb;
+
+/// The upload header's format and import options, checked.
+fn header_of(h: &pb::UploadAssetHeader) -> Result<(AssetFormat, ImportOptions)> {
+    if h.name.is_empty() {
+        return Err(invalid("header.name", "is required"));
+    }
+    parse::name_field(&h.name, "header.name")?;
+    let format = match pb::AssetFormat::try_from(h.format) {
+        Ok(pb::AssetFormat::Glb) => AssetFormat::Glb,
+        Ok(pb::AssetFormat::Gltf) => AssetFormat::Gltf,
+        Ok(pb::AssetFormat::Bvh) => AssetFormat::Bvh,
+        _ => return Err(invalid("header.format", "set GLB, GLTF or BVH")),
+    };
+    if h.total_size_bytes == 0 {
+        return Err(invalid("header.total_size_bytes", "must be ≥ 1"));
+    }
+    if h.total_size_bytes > MAX_ASSET_BYTES {
+        return Err(Status::resource_exhausted(format!(
+            "header.total_size_bytes: {} exceeds the {MAX_ASSET_BYTES}-byte asset limit",
+            h.total_size_bytes
+        )));
+    }
+    if let Some(sha) = &h.sha256 {
+        if sha.len() != 64 || !sha.bytes().all(|b| b.is_ascii_hexdigit()) {
+            return Err(invalid("header.sha256", "must be 64 hex digits"));
+        }
+    }
+    let options = h.options.as_ref().map(|o| ImportOptions {
+        unit_scale_m: o.unit_scale_m,
+        z_up: o.up_axis == pb::UpAxis::Z as i32,
+    });
+    Ok((format, options.unwrap_or_default()))
+}
+
+pub(super) async fn upload_asset(
+    state: &Arc<State>,
+    request: Request<Streaming<pb::UploadAssetRequest>>,
+) -> Result<Response<pb::UploadAssetResponse>> {
+    let mut stream = request.into_inner();
+    let header = match stream.next().await {
+        Some(Ok(pb::UploadAssetRequest {
+            msg: Some(pb::upload_asset_request::Msg::Header(h)),
+        })) => h,
+        Some(Ok(_)) => {
+            return Err(Status::failed_precondition(
+                "the first upload message must be a header",
+            ))
+        }
+        Some(Err(e)) => return Err(e),
+        None => return Err(invalid("header", "the upload stream was empty")),
+    };
+    let (format, options) = header_of(&header)?;
+    let total = header.total_size_bytes as usize;
+    let mut bytes = Vec::with_capacity(total);
+    let mut k = 0usize;
+    while let Some(msg) = stream.next().await {
+        k += 1;
+        match msg?.msg {
+            Some(pb::upload_asset_request::Msg::Chunk(c)) => {
+                if c.is_empty() || c.len() > MAX_CHUNK_BYTES {
+                    return Err(invalid(
+                        format!("chunk[{k}]"),
+                        format!("must hold 1..={MAX_CHUNK_BYTES} bytes, got {}", c.len()),
+                    ));
+                }
+                if bytes.len() + c.len() > total {
+                    return Err(invalid(
+                        format!("chunk[{k}]"),
+                        format!("the chunks exceed header.total_size_bytes = {total}"),
+                    ));
+                }
+                bytes.extend_from_slice(&c);
+            }
+            Some(pb::upload_asset_request::Msg::Header(_)) => {
+                return Err(Status::failed_precondition(format!(
+                    "message {k}: only the first message may be a header"
+                )))
+            }
+            None => return Err(invalid(format!("message {k}"), "set header or chunk")),
+        }
+    }
+    if bytes.len() != total {
+        return Err(invalid(
+            "header.total_size_bytes",
+            format!(
+                "announced {total} bytes but the stream carried {}",
+                bytes.len()
+            ),
+        ));
+    }
+    let sha = sha256_hex(&bytes);
+    if let Some(want) = &header.sha256 {
+        if !want.eq_ignore_ascii_case(&sha) {
+            return Err(invalid(
+                "header.sha256",
+                format!("mismatch: the bytes hash to {sha}"),
+            ));
+        }
+    }
+    if let Some(existing) = state
+        .assets
+        .read()
+        .expect("asset lock")
+        .get(&format!("sha256:{sha}"))
+    {
+        return Ok(Response::new(pb::UploadAssetResponse {
+            asset: Some(asset_info(existing)),
+            already_existed: true,
+        }));
+    }
+    let name = header.name.clone();
+    let record = tokio::task::spawn_blocking(move || {
+        import_asset_with(&name, &bytes, false, format, options).map_err(|e| {
+            engine_status(e, &Fields::new().at(Input::ImportOptions, "header.options"))
+        })
+    })
+    .await
+    .map_err(|e| Status::internal(format!("import task failed: {e}")))??;
+    let mut lib = state.assets.write().expect("asset lock");
+    if lib.assets.iter().filter(|a| !a.built_in).count() >= MAX_USER_ASSETS {
+        return Err(Status::resource_exhausted(format!(
+            "at most {MAX_USER_ASSETS} uploaded assets; delete one first"
+        )));
+    }
+    let already = lib.get(&record.id).is_some();
+    let rec = lib.insert(record);
+    Ok(Response::new(pb::UploadAssetResponse {
+        asset: Some(asset_info(&rec)),
+        already_existed: already,
+    }))
+}

@@ -1,0 +1,17 @@
+//! ListScenes: every scene, built-ins first.
+use super::super::reply::scene_infos;
+use super::super::state::State;
+use super::super::status::Result;
+use std::sync::Arc;
+use tonic::{Request, Response};
+use viswarp_proto::v1 as pb;
+
+pub(super) async fn list_scenes(
+    state: &Arc<State>,
+    _: Request<pb::ListScenesRequest>,
+) -> Result<Response<pb::ListScenesResponse>> {
+    Ok(Response::new(pb::ListScenesResponse {
+        scenes: scene_infos(state, |_| true),
+        next_page_token: String::new(),
+    }))
+}

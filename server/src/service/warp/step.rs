@@ -1,0 +1,38 @@
+//! WarpStep (unary, for gRPC-Web and engines without bidirectional streams): opens a
+//! session from a config or continues one by id, runs at most one frame, and closes the
+//! session on request.
+use super::super::state::State;
+use super::super::status::{invalid, Result};
+use super::session::{open, run_frame};
+use std::sync::Arc;
+use tonic::{Request, Response};
+use viswarp_proto::v1 as pb;
+
+pub(super) async fn warp_step(
+    state: &Arc<State>,
+    request: Request<pb::WarpStepRequest>,
+) -> Result<Response<pb::WarpStepResponse>> {
+    let req = request.into_inner();
+    let (id, slot, started) = match &req.session {
+        Some(pb::warp_step_request::Session::Config(c)) => {
+            let (id, slot, started) = open(state, c)?;
+            (id, slot, Some(started))
+        }
+        Some(pb::warp_step_request::Session::SessionId(id)) => {
+            (id.clone(), state.session(id)?, None)
+        }
+        None => return Err(invalid("session", "set session_id or config")),
+    };
+    let result = match req.frame {
+        Some(f) => Some(run_frame(state, slot, f).await?),
+        None => None,
+    };
+    if req.close_session {
+        state.close_session(&id);
+    }
+    Ok(Response::new(pb::WarpStepResponse {
+        session_id: id,
+        result,
+        started,
+    }))
+}
