@@ -45,8 +45,8 @@ use crate::features::{feature_for, FeatureInput, FeatureOutput};
 use crate::rig::{apply_units, local_to_model, skin_vertex, try_apply_units, Transform, WarpUnit};
 use crate::scene::{triangle_over, CharacterBvh, MeshBind, PosedCharacter, Scene};
 use crate::trace::{
-    lit_with_bounds, shadow_segments_meet, Camera, PartId, PartMask, PixelWindow, SampleBuffer,
-    TraceStats, TriangleSet, PART_BACKGROUND,
+    lit_with_bounds, shadow_segments_meet, Camera, PartId, PartMask, PixelTracer, PixelWindow,
+    SampleBuffer, Shading, TraceStats, TriangleSet, NO_HIT,
 };
 use glam::{Mat4, Vec3, Vec3A};
 use obvhs::{aabb::Aabb, bvh2::Bvh2, ray::Ray};
@@ -441,112 +441,16 @@ struct Ctx<'a> {
     origin: Vec3A,
 }
 
-/// The result of tracing one pixel.
-#[derive(Clone, Copy)]
-struct PixelResult {
-    env: (f32, u32),
-    hit: (f32, u32),
-    part: PartId,
-    lit: bool,
-    shadow_rays: u32,
-}
-
-const NO_HIT: (f32, u32) = (f32::INFINITY, u32::MAX);
-
-impl Ctx<'_> {
+impl<'a> Ctx<'a> {
+    /// The per-pixel kernel against `character` (the reference set or a perturbed one).
     #[inline]
-    fn env_hit(&self, dir: Vec3A) -> (f32, u32) {
-        self.scene
-            .environment
-            .closest_hit(self.origin, dir, f32::INFINITY)
-            .map_or(NO_HIT, |(t, k)| (t, k as u32))
-    }
-
-    /// What the naive trace computes for this pixel (part and lit), given its
-    /// environment hit.
-    #[inline]
-    fn trace(&self, character: &TriangleSet, dir: Vec3A, env: (f32, u32)) -> PixelResult {
-        self.trace_from(character, dir, env, NO_HIT)
-    }
-
-    /// [`Ctx::trace`] given a known hit `candidate` `(t, slot)` of this ray on
-    /// `character` (`t = ∞` for none): the traversal then only has to look in front of
-    /// it, which culls most of the BVH. The closest hit is the same either way.
-    #[inline]
-    fn trace_from(
-        &self,
-        character: &TriangleSet,
-        dir: Vec3A,
-        env: (f32, u32),
-        candidate: (f32, u32),
-    ) -> PixelResult {
-        let perception = &self.scene.perception;
-        let mut r = PixelResult {
-            env,
-            hit: NO_HIT,
-            part: PART_BACKGROUND,
-            lit: false,
-            shadow_rays: 0,
-        };
-        let hit = if candidate.0 < env.0 {
-            Some(
-                character
-                    .closest_hit(self.origin, dir, candidate.0)
-                    .unwrap_or((candidate.0, candidate.1 as usize)),
-            )
-        } else {
-            character.closest_hit(self.origin, dir, env.0)
-        };
-        match hit {
-            Some((t, k)) => {
-                r.hit = (t, k as u32);
-                r.part = character.part[k];
-                if !perception.lighting_enabled {
-                    r.lit = true;
-                } else {
-                    let p = self.origin + dir * t;
-                    let (lit, rays) = self.lit_at(character, k, p, dir);
-                    r.lit = lit;
-                    r.shadow_rays = rays;
-                }
-            }
-            None if env.0.is_finite() => {
-                r.part = self.scene.environment.part[env.1 as usize];
-                r.lit = !perception.lighting_enabled;
-            }
-            None => {}
-        }
-        r
-    }
-
-    /// Lit/unlit of character triangle `k` hit at `p` by a ray along `dir`.
-    #[inline]
-    fn lit_at(&self, character: &TriangleSet, k: usize, p: Vec3A, dir: Vec3A) -> (bool, u32) {
-        let perception = &self.scene.perception;
-        let mut n = character.normal(k);
-        if n.dot(dir) > 0.0 {
-            n = -n;
-        }
-        let env = &*self.scene.environment;
-        let d = lit_with_bounds(
-            &self.scene.lights,
-            perception.ambient,
-            perception.tau,
-            character.albedo_at(k, p),
-            p,
-            n,
-            |o, l, tmax| env.occluded(o, l, tmax) || character.occluded(o, l, tmax),
-        );
-        (d.lit, d.shadow_rays)
-    }
-
-    #[inline]
-    fn normal_towards_camera(&self, character: &TriangleSet, k: usize, dir: Vec3A) -> Vec3A {
-        let n = character.normal(k);
-        if n.dot(dir) > 0.0 {
-            -n
-        } else {
-            n
+    fn tracer(&self, character: &'a TriangleSet) -> PixelTracer<'a> {
+        PixelTracer {
+            environment: &self.scene.environment,
+            character,
+            lights: &self.scene.lights,
+            perception: &self.scene.perception,
+            origin: self.origin,
         }
     }
 }
@@ -795,6 +699,7 @@ fn build_reference(
     r.hit.clear();
     r.hit.resize(n, NO_HIT);
     let window = r.window;
+    let tracer = ctx.tracer(set);
     let (primary, shadow) = r
         .samples
         .part
@@ -812,10 +717,10 @@ fn build_reference(
             for i in window.x0 as usize..window.x1 as usize {
                 let dir = camera.ray_direction(i as u32, j as u32);
                 if !known[i] {
-                    env[i] = ctx.env_hit(dir);
+                    env[i] = tracer.env_hit(dir);
                     known[i] = true;
                 }
-                let px = ctx.trace(set, dir, env[i]);
+                let px = tracer.trace(dir, env[i], NO_HIT, Shading::Decide);
                 env[i] = px.env;
                 hit[i] = px.hit;
                 part[i] = px.part;
@@ -841,7 +746,7 @@ fn build_reference(
                 }
                 let dir = camera.ray_direction(i, j);
                 let p = ctx.origin + dir * t;
-                let nrm = ctx.normal_towards_camera(set, slot as usize, dir);
+                let nrm = PixelTracer::facing_normal(set, slot as usize, dir);
                 let albedo = set.albedo_at(slot as usize, p);
                 let d = lit_with_bounds(
                     &scene.lights,
@@ -1100,6 +1005,7 @@ fn perturb(
     s.iso_patched.clear();
     let w = camera.width as usize;
     let mut retraced = 0u64;
+    let tracer = ctx.tracer(&s.set);
     for j in rect.y0..rect.y1 {
         for i in rect.x0..rect.x1 {
             let dir = camera.ray_direction(i, j);
@@ -1126,7 +1032,7 @@ fn perturb(
                 let env = if in_reference {
                     ref_env
                 } else {
-                    ctx.env_hit(dir)
+                    tracer.env_hit(dir)
                 };
                 // A hit this ray is known to have after the move: the reference hit if
                 // it did not move, else the same triangle where it is now.
@@ -1143,7 +1049,7 @@ fn perturb(
                         NO_HIT
                     }
                 };
-                let px = ctx.trace_from(&s.set, dir, env, candidate);
+                let px = tracer.trace(dir, env, candidate, Shading::Decide);
                 retraced += 1;
                 stats.primary_rays += 1 + !in_reference as u64;
                 stats.shadow_rays += px.shadow_rays as u64;
@@ -1183,11 +1089,11 @@ fn perturb(
         let (i, j) = (idx % camera.width, idx / camera.width);
         let dir = camera.ray_direction(i, j);
         let p = ctx.origin + dir * t;
-        let n = ctx.normal_towards_camera(&s.set, slot as usize, dir);
+        let n = PixelTracer::facing_normal(&s.set, slot as usize, dir);
         if !shadow_segments_meet(&scene.lights, p, n, &boxes) {
             continue;
         }
-        let (lit, rays) = ctx.lit_at(&s.set, slot as usize, p, dir);
+        let (lit, rays) = ctx.tracer(&s.set).decide_lit(slot as usize, p, n);
         stats.shadow_rays += rays as u64;
         if lit != s.samples.lit[idx as usize] {
             s.samples.lit[idx as usize] = lit;

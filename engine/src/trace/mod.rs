@@ -7,16 +7,21 @@
 
 mod camera;
 mod camera_track;
+mod pixel;
 mod raster;
+mod shading;
 mod texture;
 mod triangles;
 
 pub use camera::{Camera, CameraError, MAX_RASTER_SIDE};
 pub use camera_track::{CameraKey, CameraPath, CameraTrack, KeyView, MAX_CAMERA_KEYS};
+pub use pixel::{PixelHit, PixelTracer, Shading, NO_HIT};
 pub use raster::{
-    lit_with_bounds, shadow_segments_meet, trace_isolated, trace_isolated_in, trace_samples,
-    trace_samples_in, Light, LightKind, LitDecision, Perception, PixelWindow, SampleBuffer,
+    trace_isolated, trace_isolated_in, trace_samples, trace_samples_in, PixelWindow, SampleBuffer,
     TraceStats,
+};
+pub use shading::{
+    lit_with_bounds, shadow_segments_meet, Light, LightKind, LitDecision, Perception,
 };
 pub use texture::AlbedoTexture;
 pub use triangles::{

@@ -1,51 +1,9 @@
 //! Primary rays, shadow rays and the per-pixel sample buffer.
+use super::pixel::{PixelTracer, Shading, NO_HIT};
+use super::shading::{Light, Perception};
 use super::{Camera, PartId, PartMask, TriangleSet, PART_BACKGROUND};
 use glam::{Vec3, Vec3A};
 use rayon::prelude::*;
-
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub enum LightKind {
-    /// `E = I / d²`.
-    Point { position: Vec3 },
-    /// `E = I`; `direction` is the way the light travels.
-    Directional { direction: Vec3 },
-    /// A point light restricted to a cone (KHR_lights_punctual falloff).
-    Spot {
-        position: Vec3,
-        direction: Vec3,
-        inner_cone: f32,
-        outer_cone: f32,
-    },
-}
-
-#[derive(Clone, Debug, PartialEq)]
-pub struct Light {
-    pub name: String,
-    pub kind: LightKind,
-    /// `I`, already multiplied by the Rec. 709 luminance of the light's colour.
-    pub intensity: f32,
-    /// Whether shadow rays decide `V_l`; otherwise `V_l = 1`.
-    pub casts_shadows: bool,
-}
-
-/// How luminance turns into "perceived" (docs/design.md §2).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Perception {
-    pub lighting_enabled: bool,
-    pub ambient: f32,
-    /// A lit pixel is perceived when `L > tau` (strict).
-    pub tau: f32,
-}
-
-impl Default for Perception {
-    fn default() -> Self {
-        Perception {
-            lighting_enabled: false,
-            ambient: 0.0,
-            tau: 0.0,
-        }
-    }
-}
 
 /// What the observer sees, pixel by pixel (row-major, row 0 at the top).
 #[derive(Clone, Debug, Default)]
@@ -111,9 +69,6 @@ pub struct TraceStats {
     pub primary_rays: u64,
     pub shadow_rays: u64,
 }
-
-/// Offset of shadow-ray origins along the camera-facing normal, metres.
-const SHADOW_EPS: f32 = 1e-4;
 
 /// Traces every pixel of `camera` against the environment and the character and fills
 /// `out`. Shading runs for character hits, and for environment hits too when
@@ -286,7 +241,18 @@ pub fn trace_samples_in(
 ) -> TraceStats {
     out.resize(camera.width, camera.height);
     let w = camera.width as usize;
-    let origin = Vec3A::from(camera.position);
+    let tracer = PixelTracer {
+        environment,
+        character,
+        lights,
+        perception,
+        origin: Vec3A::from(camera.position),
+    };
+    let shading = if shade_environment {
+        Shading::Luminance { environment: true }
+    } else {
+        Shading::Luminance { environment: false }
+    };
     let (primary, shadow) = out
         .part
         .par_chunks_mut(w)
@@ -300,34 +266,11 @@ pub fn trace_samples_in(
             }
             for i in window.x0 as usize..window.x1 as usize {
                 let dir = camera.ray_direction(i as u32, j as u32);
-                let env = environment.closest_hit(origin, dir, f32::INFINITY);
-                let tmax = env.map_or(f32::INFINITY, |h| h.0);
-                let chr = character.closest_hit(origin, dir, tmax);
-                let (set, t, tri) = match (chr, env) {
-                    (Some((t, k)), _) => (character, t, k),
-                    (None, Some((t, k))) => (environment, t, k),
-                    (None, None) => continue,
-                };
-                part_row[i] = set.part[tri];
-                let is_character = std::ptr::eq(set, character);
-                let p = origin + dir * t;
-                if !perception.lighting_enabled {
-                    lit_row[i] = true;
-                    lum_row[i] = set.albedo_at(tri, p);
-                    continue;
-                }
-                if !is_character && !shade_environment {
-                    continue;
-                }
-                let mut n = set.normal(tri);
-                if n.dot(dir) > 0.0 {
-                    n = -n;
-                }
-                let (l, s) = shade(environment, character, lights, perception.ambient, p, n);
-                shadow += s;
-                let lum = set.albedo_at(tri, p) * l;
-                lum_row[i] = lum;
-                lit_row[i] = lum > perception.tau;
+                let px = tracer.trace(dir, tracer.env_hit(dir), NO_HIT, shading);
+                part_row[i] = px.part;
+                lum_row[i] = px.luminance;
+                lit_row[i] = px.lit;
+                shadow += px.shadow_rays as u64;
             }
             ((window.x1 - window.x0) as u64, shadow)
         })
@@ -335,171 +278,6 @@ pub fn trace_samples_in(
     TraceStats {
         primary_rays: primary,
         shadow_rays: shadow,
-    }
-}
-
-/// One light's unshadowed term at `p` with camera-facing normal `n`: the unit
-/// direction toward it, the shadow-ray `tmax`, and `max(0, n·l)·E_l`; `None` when the
-/// light adds nothing there (behind the surface, outside its cone, degenerate).
-#[inline]
-fn light_term(light: &Light, p: Vec3A, n: Vec3A) -> Option<(Vec3A, f32, f32)> {
-    let (l, dist, e) = match light.kind {
-        LightKind::Point { position } => {
-            let d = Vec3A::from(position) - p;
-            let dist = d.length();
-            (d / dist, dist, light.intensity / (dist * dist))
-        }
-        LightKind::Directional { direction } => (
-            -Vec3A::from(direction).normalize(),
-            f32::INFINITY,
-            light.intensity,
-        ),
-        LightKind::Spot {
-            position,
-            direction,
-            inner_cone,
-            outer_cone,
-        } => {
-            let d = Vec3A::from(position) - p;
-            let dist = d.length();
-            let l = d / dist;
-            let cd = (-l).dot(Vec3A::from(direction).normalize());
-            let scale = 1.0 / (inner_cone.cos() - outer_cone.cos()).max(1e-3);
-            let att = (cd * scale - outer_cone.cos() * scale).clamp(0.0, 1.0);
-            (l, dist, light.intensity / (dist * dist) * att * att)
-        }
-    };
-    if dist.is_nan() || dist <= 0.0 || !e.is_finite() {
-        return None;
-    }
-    let ndl = n.dot(l);
-    if ndl <= 0.0 || e <= 0.0 {
-        return None;
-    }
-    let tmax = if dist.is_finite() {
-        dist * (1.0 - 1e-4)
-    } else {
-        f32::INFINITY
-    };
-    Some((l, tmax, ndl * e))
-}
-
-/// The origin of `p`'s shadow rays.
-#[inline]
-pub(crate) fn shadow_origin(p: Vec3A, n: Vec3A) -> Vec3A {
-    p + n * SHADOW_EPS
-}
-
-/// `ambient + Σ max(0, n·l)·V_l·E_l` at `p` with camera-facing normal `n`, and the
-/// number of shadow rays cast.
-fn shade(
-    environment: &TriangleSet,
-    character: &TriangleSet,
-    lights: &[Light],
-    ambient: f32,
-    p: Vec3A,
-    n: Vec3A,
-) -> (f32, u64) {
-    let mut sum = ambient;
-    let mut rays = 0;
-    let origin = shadow_origin(p, n);
-    for light in lights {
-        let Some((l, tmax, c)) = light_term(light, p, n) else {
-            continue;
-        };
-        if light.casts_shadows {
-            rays += 1;
-            if environment.occluded(origin, l, tmax) || character.occluded(origin, l, tmax) {
-                continue;
-            }
-        }
-        sum += c;
-    }
-    (sum, rays)
-}
-
-/// Whether a shadow segment from `p` (camera-facing normal `n`) toward a
-/// shadow-casting light meets one of `boxes`.
-pub fn shadow_segments_meet(
-    lights: &[Light],
-    p: Vec3A,
-    n: Vec3A,
-    boxes: &[obvhs::aabb::Aabb],
-) -> bool {
-    let origin = shadow_origin(p, n);
-    lights.iter().filter(|l| l.casts_shadows).any(|light| {
-        let Some((l, tmax, _)) = light_term(light, p, n) else {
-            return false;
-        };
-        let ray = obvhs::ray::Ray::new(origin, l, 0.0, tmax);
-        boxes.iter().any(|b| {
-            let t = b.intersect_ray(&ray);
-            t.is_finite() && t <= tmax * (1.0 + 1e-4) + 1e-4
-        })
-    })
-}
-
-/// Whether a hit is perceived, decided with as few shadow rays as the bounds allow.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub struct LitDecision {
-    /// `albedo · L > τ`, exactly as a full shading computes it.
-    pub lit: bool,
-    /// Shadow rays cast; 0 means no occluder could change the decision.
-    pub shadow_rays: u32,
-}
-
-/// `albedo · L > τ` for a hit at `p` (normal `n`) without computing `L` in full: the
-/// lights are taken in order, and the loop stops as soon as the partial sum already
-/// exceeds τ (later terms only add) or even every remaining light unshadowed cannot
-/// (floating-point addition of non-negative terms is monotone, so both bounds are
-/// exact, not approximations). Shadow rays run only for lights still undecided, and
-/// `occluded(origin, l, tmax)` answers them.
-#[inline]
-pub fn lit_with_bounds(
-    lights: &[Light],
-    ambient: f32,
-    tau: f32,
-    albedo: f32,
-    p: Vec3A,
-    n: Vec3A,
-    mut occluded: impl FnMut(Vec3A, Vec3A, f32) -> bool,
-) -> LitDecision {
-    let mut sum = ambient;
-    let mut rays = 0;
-    let origin = shadow_origin(p, n);
-    for (i, light) in lights.iter().enumerate() {
-        if albedo * sum > tau {
-            return LitDecision {
-                lit: true,
-                shadow_rays: rays,
-            };
-        }
-        let Some((l, tmax, c)) = light_term(light, p, n) else {
-            continue;
-        };
-        if light.casts_shadows {
-            let mut upper = sum + c;
-            for other in &lights[i + 1..] {
-                if let Some((_, _, c2)) = light_term(other, p, n) {
-                    upper += c2;
-                }
-            }
-            if albedo * upper <= tau {
-                return LitDecision {
-                    lit: false,
-                    shadow_rays: rays,
-                };
-            }
-            rays += 1;
-            if occluded(origin, l, tmax) {
-                continue;
-            }
-        }
-        sum += c;
-    }
-    LitDecision {
-        lit: albedo * sum > tau,
-        shadow_rays: rays,
     }
 }
 

@@ -1,0 +1,164 @@
+//! The per-pixel kernel: one primary ray against the environment and the character,
+//! and what it decides — the closest hit, the part seen, and whether that hit is
+//! perceived (lit above τ). The full-frame tracer ([`super::trace_samples_in`]) and the
+//! step evaluator (`eval::step`) both run it, so the naive and the fast path make each
+//! pixel's decision with the same code.
+//!
+//! Enters: the two triangle sets, lights, perception, the ray, the pixel's environment
+//! hit and optionally a character hit already known to lie on the ray. Leaves: a
+//! [`PixelHit`].
+use super::shading::{lit_with_bounds, shade};
+use super::shading::{Light, Perception};
+use super::{PartId, TriangleSet, PART_BACKGROUND};
+use glam::Vec3A;
+
+/// No hit: `(t = ∞, no triangle)`.
+pub const NO_HIT: (f32, u32) = (f32::INFINITY, u32::MAX);
+
+/// How much of the shading a pixel needs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Shading {
+    /// Only lit or not: decided with exact bounds on the light sum, casting shadow rays
+    /// only where an occluder could change the answer (features need no more).
+    Decide,
+    /// The luminance itself (for pictures), of environment hits too when `environment`.
+    Luminance { environment: bool },
+}
+
+/// What one primary ray decides.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PixelHit {
+    /// The environment's closest hit `(t, triangle)`, [`NO_HIT`] for none.
+    pub env: (f32, u32),
+    /// The character's closest hit in front of `env`, [`NO_HIT`] for none.
+    pub hit: (f32, u32),
+    pub part: PartId,
+    /// Perceived-lit: `L > τ`, or any hit when lighting is disabled.
+    pub lit: bool,
+    /// `L` with [`Shading::Luminance`] (the albedo when lighting is disabled); 0 with
+    /// [`Shading::Decide`].
+    pub luminance: f32,
+    pub shadow_rays: u32,
+}
+
+/// The geometry and lighting one camera's pixels are traced against.
+#[derive(Clone, Copy)]
+pub struct PixelTracer<'a> {
+    pub environment: &'a TriangleSet,
+    pub character: &'a TriangleSet,
+    pub lights: &'a [Light],
+    pub perception: &'a Perception,
+    /// The camera position (every primary ray's origin).
+    pub origin: Vec3A,
+}
+
+impl PixelTracer<'_> {
+    /// Whether character triangle `k`, hit at `p` with camera-facing normal `n`, is lit
+    /// above τ under lighting, and the shadow rays that took ([`lit_with_bounds`]).
+    #[inline]
+    pub fn decide_lit(&self, k: usize, p: Vec3A, n: Vec3A) -> (bool, u32) {
+        let (env, character) = (self.environment, self.character);
+        let d = lit_with_bounds(
+            self.lights,
+            self.perception.ambient,
+            self.perception.tau,
+            character.albedo_at(k, p),
+            p,
+            n,
+            |o, l, tmax| env.occluded(o, l, tmax) || character.occluded(o, l, tmax),
+        );
+        (d.lit, d.shadow_rays)
+    }
+
+    /// `set`'s triangle `k` normal, turned to face a ray along `dir`.
+    #[inline]
+    pub fn facing_normal(set: &TriangleSet, k: usize, dir: Vec3A) -> Vec3A {
+        let n = set.normal(k);
+        if n.dot(dir) > 0.0 {
+            -n
+        } else {
+            n
+        }
+    }
+
+    /// The environment's closest hit along `dir`.
+    #[inline]
+    pub fn env_hit(&self, dir: Vec3A) -> (f32, u32) {
+        self.environment
+            .closest_hit(self.origin, dir, f32::INFINITY)
+            .map_or(NO_HIT, |(t, k)| (t, k as u32))
+    }
+
+    /// The pixel along `dir` given its environment hit `env`. `candidate` is a character
+    /// hit `(t, slot)` known to lie on this ray (`NO_HIT` for none): the traversal then
+    /// only looks in front of it, and the closest hit is the same either way.
+    #[inline]
+    pub fn trace(
+        &self,
+        dir: Vec3A,
+        env: (f32, u32),
+        candidate: (f32, u32),
+        shading: Shading,
+    ) -> PixelHit {
+        let character = self.character;
+        let lighting = self.perception.lighting_enabled;
+        let mut r = PixelHit {
+            env,
+            hit: NO_HIT,
+            part: PART_BACKGROUND,
+            lit: false,
+            luminance: 0.0,
+            shadow_rays: 0,
+        };
+        let hit = if candidate.0 < env.0 {
+            Some(
+                character
+                    .closest_hit(self.origin, dir, candidate.0)
+                    .unwrap_or((candidate.0, candidate.1 as usize)),
+            )
+        } else {
+            character.closest_hit(self.origin, dir, env.0)
+        };
+        let (set, t, k) = match hit {
+            Some((t, k)) => {
+                r.hit = (t, k as u32);
+                (character, t, k)
+            }
+            None if env.0.is_finite() => (self.environment, env.0, env.1 as usize),
+            None => return r,
+        };
+        r.part = set.part[k];
+        let on_character = hit.is_some();
+        let p = self.origin + dir * t;
+        if !lighting {
+            r.lit = true;
+            if shading != Shading::Decide {
+                r.luminance = set.albedo_at(k, p);
+            }
+            return r;
+        }
+        let n = PixelTracer::facing_normal(set, k, dir);
+        match shading {
+            Shading::Decide if on_character => {
+                (r.lit, r.shadow_rays) = self.decide_lit(k, p, n);
+            }
+            Shading::Luminance { environment } if on_character || environment => {
+                let (l, rays) = shade(
+                    self.environment,
+                    character,
+                    self.lights,
+                    self.perception.ambient,
+                    p,
+                    n,
+                );
+                r.luminance = set.albedo_at(k, p) * l;
+                r.lit = r.luminance > self.perception.tau;
+                r.shadow_rays = rays as u32;
+            }
+            // An environment hit under lighting is never a part of the character's, and
+            // features need no more of it.
+            _ => {}
+        }
+        r
+    }
+}
