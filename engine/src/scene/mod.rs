@@ -8,20 +8,22 @@ mod asset;
 pub mod builtin;
 pub mod bvh;
 mod character;
+mod clip_assets;
 mod descriptor;
+mod environment;
 pub mod import;
 pub mod library;
 mod model;
+mod pose;
+mod spec;
 mod static_model;
 
-mod spec;
-
+pub use character::{CharacterMesh, CharacterModel, MeshBind, PART_VOCABULARY};
+pub use clip_assets::{clip_asset_roles, retarget_asset_clip, MAX_CLIP_ASSETS};
 pub use descriptor::{
     CameraDescriptor, LightingDescriptor, PropDescriptor, SceneDescriptor, TransformDescriptor,
 };
-pub use model::{
-    clip_asset_roles, retarget_asset_clip, scene_asset_clip, triangle_over, BvhUpdate,
-    CharacterBvh, CharacterMesh, CharacterModel, MeshBind, PoseTimes, PosedCharacter, Prop, Scene,
-    StaticModel, PART_VOCABULARY,
-};
+pub use model::Scene;
+pub use pose::{BvhUpdate, CharacterBvh, PoseTimes, PosedCharacter, Prop};
 pub use spec::{default_camera, NodeOverride, PropSpec, SceneChanges, SceneSpec, MAX_LIGHTS};
+pub use static_model::{triangle_over, StaticModel};

@@ -105,18 +105,32 @@ fn layering_engine_modules_import_only_lower_layers() {
     );
 }
 
-/// Within each module directory, the files (its submodules; `mod.rs` is the module's
-/// face and only re-exports) import each other without cycles.
+/// Within each module directory, nested ones too, the files (its submodules; `mod.rs` is
+/// the module's face and only re-exports) import each other without cycles.
 #[test]
 fn layering_submodules_form_no_cycles() {
     let src = Path::new(env!("CARGO_MANIFEST_DIR")).join("src");
-    let mut checked = 0;
-    for entry in std::fs::read_dir(&src).unwrap() {
-        let dir = entry.unwrap().path();
-        if !dir.is_dir() || dir.ends_with("bin") {
-            continue;
+    fn dirs(d: &Path, out: &mut Vec<std::path::PathBuf>) {
+        for entry in std::fs::read_dir(d).unwrap() {
+            let p = entry.unwrap().path();
+            if p.is_dir() {
+                out.push(p.clone());
+                dirs(&p, out);
+            }
         }
-        let top = dir.file_name().unwrap().to_str().unwrap().to_string();
+    }
+    let mut all = Vec::new();
+    dirs(&src, &mut all);
+    let mut checked = 0;
+    for dir in all {
+        // `rig/roles` → `rig::roles`, the path `crate::…` imports name.
+        let top = dir
+            .strip_prefix(&src)
+            .unwrap()
+            .components()
+            .map(|c| c.as_os_str().to_str().unwrap())
+            .collect::<Vec<_>>()
+            .join("::");
         let mut names = Vec::new();
         for f in std::fs::read_dir(&dir).unwrap() {
             let p = f.unwrap().path();

@@ -17,7 +17,7 @@ use std::time::Instant;
 use tonic::{Request, Response};
 use viswarp_engine::error::Input;
 use viswarp_engine::rig::{Clip, MAX_KEY_RATE_HZ};
-use viswarp_engine::scene::{scene_asset_clip, SceneChanges};
+use viswarp_engine::scene::SceneChanges;
 use viswarp_engine::session::offline::{FrameLoop, OfflineFrame, Recording};
 use viswarp_engine::session::FrameTimes;
 use viswarp_engine::trace::{CameraKey, CameraPath, CameraTrack, KeyView, MAX_CAMERA_KEYS};
@@ -174,9 +174,9 @@ fn clip_plan(state: &State, req: &pb::WarpClipRequest) -> Result<ClipPlan> {
     parse::name_field(&req.clip, "clip")?;
     let scene = &prepared.scene;
     let clip = match &asset {
-        Some(a) => {
-            scene_asset_clip(scene, a, &req.clip).map_err(|e| engine_status(e, &clip_fields()))?
-        }
+        Some(a) => scene
+            .asset_clip(a, &req.clip)
+            .map_err(|e| engine_status(e, &clip_fields()))?,
         None => scene_clip(scene, &req.clip)?,
     };
     let rate_hz = if req.frame_rate_hz == 0.0 {

@@ -1,0 +1,162 @@
+//! Posing a character: forward kinematics, skinning, rigid meshes and props into one
+//! triangle set with its BVH (built, or refit over a template).
+//!
+//! Enters: the character's meshes, root placement and part ids ([`CharacterParts`]),
+//! local joint transforms and a [`CharacterBvh`]. Leaves: a [`PosedCharacter`] (model and
+//! skinning matrices, world vertices, the triangle set) and [`PoseTimes`].
+use super::character::{CharacterModel, MeshBind};
+use super::static_model::{push_triangles, StaticModel};
+use crate::rig::{local_to_model, skin_positions, Transform};
+use crate::trace::{PartId, TriangleSet, TriangleSetBuilder};
+use glam::{Mat4, Vec3};
+use obvhs::BvhBuildParams;
+use std::sync::Arc;
+use std::time::Instant;
+
+use crate::ms;
+
+/// How the character BVH follows a pose. Both give identical samples; refitting the
+/// rest BVH measured ~12× cheaper than a rebuild on the built-in character and costs
+/// little extra tracing (`cargo bench -p viswarp-engine --bench evaluate`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum BvhUpdate {
+    /// Build a new BVH for every pose.
+    Rebuild,
+    /// Refit the BVH built once for the rest pose.
+    #[default]
+    RefitRest,
+}
+
+/// The BVH a posed character gets.
+#[derive(Clone, Copy)]
+pub enum CharacterBvh<'a> {
+    /// A new BVH built with these parameters.
+    Build(BvhBuildParams),
+    /// The BVH of this set (the same character posed another way, e.g. at rest or an
+    /// earlier frame), refit.
+    Refit(&'a TriangleSet),
+}
+
+/// Milliseconds spent in each stage of posing the character.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PoseTimes {
+    pub fk_ms: f64,
+    /// Skinning and rigid-mesh / prop transforms.
+    pub skin_ms: f64,
+    pub bvh_ms: f64,
+}
+
+/// A rigid prop attached to a character joint.
+#[derive(Clone, Debug)]
+pub struct Prop {
+    pub part: String,
+    pub joint: usize,
+    pub offset: Mat4,
+    pub model: Arc<StaticModel>,
+}
+
+impl Prop {
+    /// Prop space to world space, given the character's model matrices.
+    #[inline]
+    pub fn transform(&self, model: &[Mat4]) -> Mat4 {
+        model[self.joint] * self.offset
+    }
+}
+
+/// A posed character: model and skinning matrices, world-space vertices of every
+/// character mesh, and the triangle set with its BVH.
+pub struct PosedCharacter {
+    pub model: Vec<Mat4>,
+    /// `model[j] * inverse_bind[j]`.
+    pub skin: Vec<Mat4>,
+    pub vertices: Vec<Vec<Vec3>>,
+    pub set: TriangleSet,
+}
+
+/// What posing needs of a scene's character.
+pub(super) struct CharacterParts<'a> {
+    pub character: &'a CharacterModel,
+    /// The character root's placement in the world.
+    pub root: Mat4,
+    /// Part id of every character triangle, mesh after mesh.
+    pub triangle_part: &'a [PartId],
+    pub props: &'a [Prop],
+    pub prop_part: &'a [PartId],
+}
+
+impl CharacterParts<'_> {
+    pub fn triangle_count(&self) -> usize {
+        self.character.triangle_count()
+            + self
+                .props
+                .iter()
+                .map(|p| p.model.triangles.len())
+                .sum::<usize>()
+    }
+}
+
+/// Forward kinematics, skinning and the BVH for one pose.
+pub(super) fn pose_character(
+    parts: &CharacterParts<'_>,
+    locals: &[Transform],
+    bvh: CharacterBvh<'_>,
+) -> (PosedCharacter, PoseTimes) {
+    let t0 = Instant::now();
+    let skel = &parts.character.skeleton;
+    let mut model = vec![Mat4::IDENTITY; skel.len()];
+    local_to_model(skel, parts.root, locals, 0, &mut model);
+    let fk_ms = ms(t0);
+    let t1 = Instant::now();
+    let skin: Vec<Mat4> = model
+        .iter()
+        .zip(&parts.character.inverse_bind)
+        .map(|(m, ib)| *m * *ib)
+        .collect();
+    let mut out = TriangleSetBuilder::with_capacity(parts.triangle_count());
+    let mut vertices = Vec::with_capacity(parts.character.meshes.len());
+    let mut k = 0;
+    for mesh in &parts.character.meshes {
+        let mut world = vec![Vec3::ZERO; mesh.vertex_count()];
+        match &mesh.bind {
+            MeshBind::Skinned(s) => skin_positions(s, &skin, &mut world),
+            MeshBind::Rigid { joint, positions } => {
+                for (o, p) in world.iter_mut().zip(positions) {
+                    *o = model[*joint].transform_point3(*p);
+                }
+            }
+        }
+        let first = k;
+        push_triangles(
+            &mut out,
+            &world,
+            &mesh.triangles,
+            mesh.texture.as_ref(),
+            mesh.albedo,
+            |t| parts.triangle_part[first + t],
+        );
+        k += mesh.triangles.len();
+        vertices.push(world);
+    }
+    for (prop, &pid) in parts.props.iter().zip(parts.prop_part) {
+        prop.model.push_into(prop.transform(&model), pid, &mut out);
+    }
+    let skin_ms = ms(t1);
+    let t2 = Instant::now();
+    let set = match bvh {
+        CharacterBvh::Build(params) => out.build_with(params),
+        CharacterBvh::Refit(template) => out.refit(template),
+    };
+    (
+        PosedCharacter {
+            model,
+            skin,
+            vertices,
+            set,
+        },
+        PoseTimes {
+            fk_ms,
+            skin_ms,
+            bvh_ms: ms(t2),
+        },
+    )
+}
