@@ -1,0 +1,371 @@
+//! The 2W + 1 evaluations of one control step, made cheap and kept exact
+//! (docs/design.md §5).
+//!
+//! Enters: a [`Scene`], the animation pose m(t), the warping units and ω, the
+//! finite-difference step h, a [`Camera`], feature queries and the previous frame's
+//! mask. Leaves: [`StepValues`]: the features of θ = m(t) ⊕ ω and of every
+//! θ ± h·e_k, equal to running [`evaluate`](super::evaluate) on each of those poses
+//! (the engine tests and the `control_step` benchmark check it value for value), plus
+//! ray counts and per-stage times.
+//!
+//! How the 2W perturbations avoid most of the work:
+//! - the character BVH is a template built for an earlier reference pose and refit,
+//!   rebuilt when refitting has loosened it by [`REBUILD_AREA_RATIO`];
+//! - the reference pose θ is posed, skinned, refit and traced once; each pixel of the
+//!   character's window keeps its environment hit (kept from step to step while the
+//!   camera and the environment stay, so perturbations trace the small character BVH
+//!   only, with that distance as `t_max`), its character hit, and whether its lit/unlit
+//!   decision depends on shadows at all;
+//! - a unit moves only the joints below it: a [`StepPlan`], built once per character and
+//!   unit set, lists for each unit the vertices, triangles (as BVH slots) and BVH nodes
+//!   its joints can move. A perturbation re-runs forward kinematics from the unit's first
+//!   joint, re-skins only those vertices, rewrites only those triangles, and refits only
+//!   the leaves and inner nodes above them: node for node the BVH a full refit of the
+//!   template gives;
+//! - a pixel is re-traced only when its ray can meet the moved triangles' bounds in
+//!   front of the hit it already has (or its hit is on a moved triangle), and then only
+//!   in front of a hit it is known to keep; a shadow-dependent pixel is re-shaded only
+//!   when a shadow segment meets those bounds; every other pixel keeps the reference
+//!   result;
+//! - lit/unlit is decided with exact bounds on the light sum ([`lit_with_bounds`]), so
+//!   shadow rays run only where an occluder could change the decision;
+//! - unoccluded pixels (visibility) are tested against the mask's own moved triangles,
+//!   with BVH subtrees pruned by the parts below them;
+//! - features read only the pixels that can be perceived (the windows);
+//! - every worker thread owns a [`Scratch`] copy of the reference that perturbations
+//!   modify in place and restore, so the per-pixel loops allocate nothing.
+//!
+//! Every triangle, box and ray test is the arithmetic the naive path runs, so hits and
+//! features agree exactly. The one thing traversal order could decide is which of two
+//! triangles at exactly the same distance wins; with a different BVH topology than the
+//! naive path's that could differ in principle, and no test or benchmark has met it.
+mod perturb;
+mod plan;
+mod reference;
+
+use perturb::Scratch;
+use reference::{build_reference, Reference};
+
+pub use plan::StepPlan;
+
+use super::{FeatureQuery, StageTimes};
+use crate::error::{EngineError, Input, Result};
+use crate::features::{feature_for, FeatureOutput};
+use crate::rig::{try_apply_units, Transform, WarpUnit};
+use crate::scene::{CharacterBvh, Scene};
+use crate::trace::{Camera, PartId, PartMask, PixelTracer, TraceStats, TriangleSet};
+use glam::Vec3A;
+use obvhs::aabb::Aabb;
+use rayon::prelude::*;
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+/// The BVH topology the step evaluator refits: built for some earlier reference pose
+/// and rebuilt when refitting has loosened it past [`REBUILD_AREA_RATIO`].
+struct Template {
+    set: TriangleSet,
+    area: f32,
+    generation: u64,
+    /// Per node, the parts below it (for pruned unoccluded tests).
+    node_parts: Arc<Vec<PartMask>>,
+}
+
+/// Rebuild the template when the refit BVH's summed node area exceeds the fresh
+/// build's by this factor (traversal cost grows with it).
+pub const REBUILD_AREA_RATIO: f32 = 1.3;
+
+/// How the template is built: slower than a per-pose build, since every perturbation
+/// of every step until the next rebuild traces it.
+const TEMPLATE_BUILD: obvhs::BvhBuildParams = obvhs::BvhBuildParams::medium_build();
+
+/// One step's inputs.
+#[derive(Clone, Copy)]
+pub struct StepRequest<'a> {
+    pub scene: &'a Scene,
+    /// m(t), local joint transforms.
+    pub animation: &'a [Transform],
+    pub units: &'a [WarpUnit],
+    /// ω, one value per unit.
+    pub omega: &'a [f64],
+    /// Finite-difference step h, radians.
+    pub h: f64,
+    /// Per-unit steps h_k (one per unit, each finite and > 0) replacing `h`, so the
+    /// perturbations are ω ± h_k e_k.
+    pub unit_h: Option<&'a [f64]>,
+    pub camera: &'a Camera,
+    pub queries: &'a [FeatureQuery],
+    /// The previous frame's final mask (one part id per pixel), for motion coverage.
+    pub previous: Option<&'a [PartId]>,
+}
+
+/// Per-stage milliseconds of a step: the reference evaluation, and the perturbations
+/// summed over all of them (they run in parallel, so the sums exceed wall time).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct StepTimes {
+    pub reference: StageTimes,
+    pub perturbations: StageTimes,
+    pub wall_ms: f64,
+}
+
+/// One step's measurements.
+#[derive(Clone, Debug, Default)]
+pub struct StepValues {
+    /// Features of θ, one per query.
+    pub center: Vec<FeatureOutput>,
+    /// Row-major W × Q: `s_plus[k·Q + q]` = s_q(θ + h e_k).
+    pub s_plus: Vec<f64>,
+    /// Row-major W × Q: `s_minus[k·Q + q]` = s_q(θ − h e_k).
+    pub s_minus: Vec<f64>,
+    /// Rays cast over the whole step.
+    pub stats: TraceStats,
+    /// Pixels re-traced over all perturbations (primary rays of the perturbations).
+    pub retraced_pixels: u64,
+    pub times: StepTimes,
+}
+
+/// Runs control steps; keeps the plan, the reference buffers and one scratch per
+/// worker thread between steps.
+pub struct StepEvaluator {
+    plan: Option<StepPlan>,
+    template: Option<Template>,
+    template_generation: u64,
+    /// BVH rebuilds so far (the template's first build included).
+    pub rebuilds: u64,
+    reference: Reference,
+    scratch: Vec<Mutex<Scratch>>,
+    generation: u64,
+    outputs: Vec<f64>,
+}
+
+impl Default for StepEvaluator {
+    fn default() -> Self {
+        StepEvaluator::new()
+    }
+}
+
+/// Shared, read-only context of a step's tracing.
+struct Ctx<'a> {
+    scene: &'a Scene,
+    origin: Vec3A,
+}
+
+impl<'a> Ctx<'a> {
+    /// The per-pixel kernel against `character` (the reference set or a perturbed one).
+    #[inline]
+    fn tracer(&self, character: &'a TriangleSet) -> PixelTracer<'a> {
+        PixelTracer {
+            environment: &self.scene.environment,
+            character,
+            lights: &self.scene.lights,
+            perception: &self.scene.perception,
+            origin: self.origin,
+        }
+    }
+}
+
+use crate::ms;
+
+/// `b` grown by a margin that covers the rounding of slab tests against it.
+fn inflated(b: Aabb) -> Aabb {
+    if !b.min.cmple(b.max).all() {
+        return b;
+    }
+    let scale = b.min.abs().max(b.max.abs()).max_element().max(1.0);
+    let eps = Vec3A::splat(1e-5 * scale);
+    Aabb {
+        min: b.min - eps,
+        max: b.max + eps,
+    }
+}
+
+impl StepEvaluator {
+    pub fn new() -> StepEvaluator {
+        StepEvaluator {
+            plan: None,
+            template: None,
+            template_generation: 0,
+            rebuilds: 0,
+            reference: Reference::default(),
+            scratch: (0..rayon::current_num_threads().max(1))
+                .map(|_| Mutex::new(Scratch::default()))
+                .collect(),
+            generation: 0,
+            outputs: Vec::new(),
+        }
+    }
+
+    /// Evaluates θ = m(t) ⊕ ω and its 2W central-difference neighbours.
+    ///
+    /// # Errors
+    /// `InvalidArgument` when ω does not have one finite value per unit, a unit's
+    /// joint or the pose does not fit the skeleton, `previous` does not have one entry
+    /// per pixel, h is not finite and positive, or a query's kind has no estimator.
+    pub fn evaluate(&mut self, req: &StepRequest) -> Result<StepValues> {
+        validate(req)?;
+        let t0 = Instant::now();
+        let mut theta = req.animation.to_vec();
+        // Also checks ω (one finite value per unit) and the units' joints, before the
+        // plan indexes the skeleton with them.
+        try_apply_units(req.animation, req.units, req.omega, &mut theta)?;
+        let scene = req.scene;
+        if !self.plan.as_ref().is_some_and(|p| p.fits(scene, req.units)) {
+            self.plan = Some(StepPlan::new(scene, req.units));
+            self.template = None;
+        }
+        self.generation += 1;
+        let mut values = StepValues::default();
+
+        // Pose θ over the template, rebuilding it when it has grown too loose.
+        let tp = Instant::now();
+        let bvh = match &self.template {
+            Some(t) => CharacterBvh::Refit(&t.set),
+            None => CharacterBvh::Build(TEMPLATE_BUILD),
+        };
+        let (mut posed, mut pose_times) = scene.pose_character(&theta, bvh);
+        let loose = self
+            .template
+            .as_ref()
+            .is_none_or(|t| posed.set.bvh_area() > REBUILD_AREA_RATIO * t.area);
+        if loose {
+            (posed, pose_times) = scene.pose_character(&theta, CharacterBvh::Build(TEMPLATE_BUILD));
+            self.template_generation += 1;
+            self.rebuilds += 1;
+            self.template = Some(Template {
+                node_parts: Arc::new(posed.set.node_parts()),
+                area: posed.set.bvh_area(),
+                set: posed.set.clone(),
+                generation: self.template_generation,
+            });
+        }
+        pose_times.bvh_ms = ms(tp) - pose_times.fk_ms - pose_times.skin_ms;
+        let plan = self.plan.as_mut().expect("just built");
+        let template = self.template.as_ref().expect("just built");
+        if plan.bound_to != template.generation {
+            plan.bind(&template.set, template.generation);
+        }
+        let plan = &*plan;
+        self.reference.node_parts = template.node_parts.clone();
+        self.reference.template_generation = template.generation;
+        values.times.reference = build_reference(
+            &mut self.reference,
+            plan,
+            req,
+            posed,
+            pose_times,
+            &mut values,
+        );
+
+        let (w, q) = (req.units.len(), req.queries.len());
+        self.outputs.clear();
+        self.outputs.resize(2 * w * q, 0.0);
+        let generation = self.generation;
+        let scratch = &self.scratch;
+        let reference = &self.reference;
+        let (times, stats, retraced) = self
+            .outputs
+            .par_chunks_mut(q.max(1))
+            .enumerate()
+            .map(|(j, out)| {
+                let slot = rayon::current_thread_index().unwrap_or(0) % scratch.len();
+                let mut s = scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
+                s.sync(reference, req, generation);
+                let (k, sign) = (j / 2, if j % 2 == 0 { 1.0 } else { -1.0 });
+                perturb::perturb(plan, reference, &mut s, req, k, sign, out)
+            })
+            .reduce(
+                || (StageTimes::default(), TraceStats::default(), 0u64),
+                |a, b| {
+                    (
+                        add_times(a.0, b.0),
+                        TraceStats {
+                            primary_rays: a.1.primary_rays + b.1.primary_rays,
+                            shadow_rays: a.1.shadow_rays + b.1.shadow_rays,
+                        },
+                        a.2 + b.2,
+                    )
+                },
+            );
+        values.times.perturbations = times;
+        values.stats.primary_rays += stats.primary_rays;
+        values.stats.shadow_rays += stats.shadow_rays;
+        values.retraced_pixels = retraced;
+        values.s_plus = vec![0.0; w * q];
+        values.s_minus = vec![0.0; w * q];
+        for k in 0..w {
+            values.s_plus[k * q..(k + 1) * q]
+                .copy_from_slice(&self.outputs[2 * k * q..(2 * k + 1) * q]);
+            values.s_minus[k * q..(k + 1) * q]
+                .copy_from_slice(&self.outputs[(2 * k + 1) * q..(2 * k + 2) * q]);
+        }
+        values.times.wall_ms = ms(t0);
+        Ok(values)
+    }
+}
+
+fn add_times(a: StageTimes, b: StageTimes) -> StageTimes {
+    StageTimes {
+        pose_ms: a.pose_ms + b.pose_ms,
+        skin_ms: a.skin_ms + b.skin_ms,
+        bvh_ms: a.bvh_ms + b.bvh_ms,
+        trace_ms: a.trace_ms + b.trace_ms,
+        features_ms: a.features_ms + b.features_ms,
+        total_ms: a.total_ms + b.total_ms,
+    }
+}
+
+fn validate(req: &StepRequest) -> Result<()> {
+    let skel = &req.scene.character.skeleton;
+    if req.animation.len() != skel.len() {
+        return Err(EngineError::invalid(
+            Input::Pose,
+            format!(
+                "{} joint transforms for a skeleton of {}",
+                req.animation.len(),
+                skel.len()
+            ),
+        ));
+    }
+    if !(req.h.is_finite() && req.h > 0.0) {
+        return Err(EngineError::invalid(
+            Input::Controller.field("h_rad"),
+            format!("must be finite and > 0, got {}", req.h),
+        ));
+    }
+    if let Some(hs) = req.unit_h {
+        if hs.len() != req.units.len() {
+            return Err(EngineError::invalid(
+                Input::UnitSteps,
+                format!("{} steps for {} units", hs.len(), req.units.len()),
+            ));
+        }
+        if let Some(k) = hs.iter().position(|h| !(h.is_finite() && *h > 0.0)) {
+            return Err(EngineError::invalid(
+                Input::UnitSteps.index(k),
+                format!("must be finite and > 0, got {}", hs[k]),
+            ));
+        }
+    }
+    if let Some(p) = req.previous {
+        if p.len() != req.camera.pixel_count() {
+            return Err(EngineError::invalid(
+                Input::PreviousMask,
+                format!(
+                    "{} entries for a raster of {} pixels",
+                    p.len(),
+                    req.camera.pixel_count()
+                ),
+            ));
+        }
+    }
+    if let Some(i) = req
+        .queries
+        .iter()
+        .position(|q| feature_for(q.kind).is_none())
+    {
+        return Err(EngineError::invalid(
+            Input::Features.index(i).field("kind"),
+            "no estimator for this feature kind",
+        ));
+    }
+    Ok(())
+}

@@ -1,0 +1,342 @@
+//! One perturbation θ ± h·e_k on a worker's scratch copy of the reference: partial
+//! forward kinematics, re-skinning and refitting only what the unit moves, re-tracing
+//! only pixels whose rays can meet it, then the features, and the restore.
+use super::plan::{Corners, StepPlan};
+use super::reference::Reference;
+use super::StageTimes;
+use super::{inflated, Ctx, StepRequest};
+use crate::features::{feature_for, FeatureInput};
+use crate::ms;
+use crate::rig::{apply_units, local_to_model, skin_vertex, Transform};
+use crate::scene::{triangle_over, MeshBind};
+use crate::trace::{
+    shadow_segments_meet, PixelTracer, PixelWindow, SampleBuffer, Shading, TraceStats, TriangleSet,
+    NO_HIT,
+};
+use glam::{Mat4, Vec3, Vec3A};
+use obvhs::{aabb::Aabb, ray::Ray};
+use std::time::Instant;
+
+/// A worker's copy of the reference, modified by a perturbation and restored after.
+#[derive(Default)]
+pub(super) struct Scratch {
+    pub(super) generation: u64,
+    /// Template generation of the topology `set` holds.
+    pub(super) template_generation: u64,
+    pub(super) omega: Vec<f64>,
+    pub(super) locals: Vec<Transform>,
+    pub(super) model: Vec<Mat4>,
+    pub(super) skin: Vec<Mat4>,
+    pub(super) prop_xf: Vec<Mat4>,
+    pub(super) vertices: Vec<Vec<Vec3>>,
+    pub(super) set: TriangleSet,
+    pub(super) samples: SampleBuffer,
+    pub(super) unoccluded: Vec<Vec<bool>>,
+    /// Per visibility mask, the bounds of the moved triangles in it after the move.
+    pub(super) after_masked: Vec<Aabb>,
+    pub(super) patched: Vec<u32>,
+    pub(super) iso_patched: Vec<(u32, u32)>,
+    /// Per pixel, the perturbation that last re-traced it (1-based; 0 = none).
+    pub(super) stamp: Vec<u32>,
+    pub(super) token: u32,
+}
+
+impl Scratch {
+    /// Makes this scratch a copy of `reference` (once per step per worker).
+    pub(super) fn sync(&mut self, reference: &Reference, req: &StepRequest, generation: u64) {
+        if self.generation == generation {
+            return;
+        }
+        self.generation = generation;
+        let posed = reference.posed.as_ref().expect("reference built");
+        self.omega.clear();
+        self.omega.extend_from_slice(req.omega);
+        self.locals.clear();
+        self.locals.extend_from_slice(req.animation);
+        self.model.clone_from(&posed.model);
+        self.skin.clone_from(&posed.skin);
+        self.prop_xf.resize(req.scene.props.len(), Mat4::IDENTITY);
+        self.vertices.resize_with(posed.vertices.len(), Vec::new);
+        for (dst, src) in self.vertices.iter_mut().zip(&posed.vertices) {
+            dst.clone_from(src);
+        }
+        if self.template_generation == reference.template_generation {
+            self.set.copy_geometry_from(&posed.set);
+        } else {
+            self.set.copy_from(&posed.set);
+            self.template_generation = reference.template_generation;
+        }
+        self.samples.width = reference.samples.width;
+        self.samples.height = reference.samples.height;
+        self.samples.part.clone_from(&reference.samples.part);
+        self.samples.lit.clone_from(&reference.samples.lit);
+        self.samples.luminance.clear();
+        self.unoccluded
+            .resize_with(reference.unoccluded.len(), Vec::new);
+        for (dst, (_, src)) in self.unoccluded.iter_mut().zip(&reference.unoccluded) {
+            dst.clone_from(src);
+        }
+        if self.stamp.len() != reference.samples.part.len() {
+            self.stamp.clear();
+            self.stamp.resize(reference.samples.part.len(), 0);
+            self.token = 0;
+        }
+    }
+}
+
+/// Evaluates θ + sign·h·e_k into `out` (one value per query) and restores the scratch.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn perturb(
+    plan: &StepPlan,
+    reference: &Reference,
+    s: &mut Scratch,
+    req: &StepRequest,
+    k: usize,
+    sign: f64,
+    out: &mut [f64],
+) -> (StageTimes, TraceStats, u64) {
+    let scene = req.scene;
+    let camera = req.camera;
+    let fp = &plan.footprints[k];
+    let posed = reference.posed.as_ref().expect("reference built");
+    let mut times = StageTimes::default();
+    let mut stats = TraceStats::default();
+    let t0 = Instant::now();
+
+    // Pose: the unit's joints and everything after them in the skeleton's order.
+    let h = req.unit_h.map_or(req.h, |hs| hs[k]);
+    s.omega[k] = req.omega[k] + sign * h;
+    apply_units(req.animation, req.units, &s.omega, &mut s.locals);
+    s.omega[k] = req.omega[k];
+    let skel = &scene.character.skeleton;
+    if fp.from < skel.len() {
+        local_to_model(skel, scene.character_root, &s.locals, fp.from, &mut s.model);
+    }
+    for &j in &fp.joints {
+        s.skin[j] = s.model[j] * scene.character.inverse_bind[j];
+    }
+    for &p in &fp.props {
+        s.prop_xf[p as usize] = scene.props[p as usize].transform(&s.model);
+    }
+    let t1 = Instant::now();
+    times.pose_ms = ms(t0);
+
+    // Skin the moved vertices, rewrite the moved triangles.
+    for (mi, list) in fp.vertices.iter().enumerate() {
+        let mesh = &scene.character.meshes[mi];
+        let dst = &mut s.vertices[mi];
+        match &mesh.bind {
+            MeshBind::Skinned(sk) => {
+                for &v in list {
+                    dst[v as usize] = skin_vertex(sk, &s.skin, v as usize);
+                }
+            }
+            MeshBind::Rigid { joint, positions } => {
+                for &v in list {
+                    dst[v as usize] = s.model[*joint].transform_point3(positions[v as usize]);
+                }
+            }
+        }
+    }
+    let mut after = Aabb::INVALID;
+    s.after_masked.clear();
+    s.after_masked
+        .resize(reference.unoccluded.len(), Aabb::INVALID);
+    for &(slot, corners) in &fp.triangles {
+        let tri = match corners {
+            Corners::Mesh { mesh, tri } => triangle_over(
+                &s.vertices[mesh as usize],
+                &scene.character.meshes[mesh as usize].triangles[tri as usize],
+            ),
+            Corners::Prop { prop, tri } => scene.props[prop as usize]
+                .model
+                .triangle(s.prop_xf[prop as usize], tri as usize),
+        };
+        let b = tri.aabb();
+        after = after.union(&b);
+        for ((mask, _), a) in reference.unoccluded.iter().zip(s.after_masked.iter_mut()) {
+            if mask.contains(s.set.part[slot as usize]) {
+                *a = a.union(&b);
+            }
+        }
+        s.set.tris[slot as usize] = tri;
+    }
+    for a in s.after_masked.iter_mut() {
+        *a = inflated(*a);
+    }
+    let t2 = Instant::now();
+    times.skin_ms = ms(t1);
+
+    // Refit the moved leaves and the inner nodes above them.
+    s.set.refit_nodes(&fp.leaves, &fp.inner);
+    let t3 = Instant::now();
+    times.bvh_ms = ms(t2);
+
+    // Re-trace what the move can change.
+    let ctx = Ctx {
+        scene,
+        origin: Vec3A::from(camera.position),
+    };
+    let before = inflated(reference.before[k]);
+    let after_box = inflated(after);
+    let union = before.union(&after_box);
+    let rect = PixelWindow::of_box(Vec3::from(union.min), Vec3::from(union.max), camera);
+    s.token = s.token.wrapping_add(1).max(1);
+    let token = s.token;
+    s.patched.clear();
+    s.iso_patched.clear();
+    let w = camera.width as usize;
+    let mut retraced = 0u64;
+    let tracer = ctx.tracer(&s.set);
+    for j in rect.y0..rect.y1 {
+        for i in rect.x0..rect.x1 {
+            let dir = camera.ray_direction(i, j);
+            let ray = Ray::new(ctx.origin, dir, 0.0, f32::INFINITY);
+            let tb = before.intersect_ray(&ray);
+            let ta = after_box.intersect_ray(&ray);
+            if tb == f32::INFINITY && ta == f32::INFINITY {
+                continue;
+            }
+            let idx = j as usize * w + i as usize;
+            let in_reference = reference.window.contains(i, j);
+            let (ref_hit, ref_env) = if in_reference {
+                (reference.hit[idx], reference.env[idx])
+            } else {
+                (NO_HIT, NO_HIT)
+            };
+            let t_ref = if in_reference {
+                ref_hit.0.min(ref_env.0)
+            } else {
+                f32::INFINITY
+            };
+            let hit_moved = ref_hit.0.is_finite() && fp.moves_slot(ref_hit.1);
+            if hit_moved || ta <= t_ref + 1e-4 * (1.0 + t_ref) {
+                let env = if in_reference {
+                    ref_env
+                } else {
+                    tracer.env_hit(dir)
+                };
+                // A hit this ray is known to have after the move: the reference hit if
+                // it did not move, else the same triangle where it is now.
+                let candidate = if !ref_hit.0.is_finite() {
+                    NO_HIT
+                } else if !hit_moved {
+                    ref_hit
+                } else {
+                    let t = s.set.tris[ref_hit.1 as usize]
+                        .intersect(&Ray::new(ctx.origin, dir, 0.0, env.0));
+                    if t < env.0 {
+                        (t, ref_hit.1)
+                    } else {
+                        NO_HIT
+                    }
+                };
+                let px = tracer.trace(dir, env, candidate, Shading::Decide);
+                retraced += 1;
+                stats.primary_rays += 1 + !in_reference as u64;
+                stats.shadow_rays += px.shadow_rays as u64;
+                if px.part != s.samples.part[idx] || px.lit != s.samples.lit[idx] {
+                    s.samples.part[idx] = px.part;
+                    s.samples.lit[idx] = px.lit;
+                    s.patched.push(idx as u32);
+                }
+                s.stamp[idx] = token;
+            }
+            for (m, (mask, _)) in reference.unoccluded.iter().enumerate() {
+                // Only the mask's own moved triangles can change its unoccluded pixels.
+                if reference.before_masked[k][m].intersect_ray(&ray) == f32::INFINITY
+                    && s.after_masked[m].intersect_ray(&ray) == f32::INFINITY
+                {
+                    continue;
+                }
+                let now = s
+                    .set
+                    .hits_any_in_pruned(&reference.node_parts, ctx.origin, dir, mask);
+                stats.primary_rays += 1;
+                if now != s.unoccluded[m][idx] {
+                    s.unoccluded[m][idx] = now;
+                    s.iso_patched.push((m as u32, idx as u32));
+                }
+            }
+        }
+    }
+    // Shadow-dependent pixels that kept their hit: re-decide where a shadow segment
+    // meets the moved triangles' bounds, before or after the move.
+    let boxes = [before, after_box];
+    for &idx in &reference.shadow_dependent {
+        if s.stamp[idx as usize] == token {
+            continue;
+        }
+        let (t, slot) = reference.hit[idx as usize];
+        let (i, j) = (idx % camera.width, idx / camera.width);
+        let dir = camera.ray_direction(i, j);
+        let p = ctx.origin + dir * t;
+        let n = PixelTracer::facing_normal(&s.set, slot as usize, dir);
+        if !shadow_segments_meet(&scene.lights, p, n, &boxes) {
+            continue;
+        }
+        let (lit, rays) = ctx.tracer(&s.set).decide_lit(slot as usize, p, n);
+        stats.shadow_rays += rays as u64;
+        if lit != s.samples.lit[idx as usize] {
+            s.samples.lit[idx as usize] = lit;
+            s.patched.push(idx);
+        }
+    }
+    let t4 = Instant::now();
+    times.trace_ms = ms(t3);
+
+    // Features over the pixels that can be perceived.
+    let window = reference.feature_window.union(rect);
+    for (o, q) in out.iter_mut().zip(req.queries) {
+        let unoccluded = reference
+            .unoccluded
+            .iter()
+            .position(|(m, _)| *m == q.mask)
+            .map(|m| &s.unoccluded[m][..]);
+        *o = feature_for(q.kind)
+            .expect("validated")
+            .evaluate(&FeatureInput {
+                samples: &s.samples,
+                mask: &q.mask,
+                unoccluded,
+                previous: req.previous,
+                window,
+            })
+            .value;
+    }
+    times.features_ms = ms(t4);
+
+    // Restore the scratch to the reference.
+    for &idx in &s.patched {
+        s.samples.part[idx as usize] = reference.samples.part[idx as usize];
+        s.samples.lit[idx as usize] = reference.samples.lit[idx as usize];
+    }
+    for &(m, idx) in &s.iso_patched {
+        s.unoccluded[m as usize][idx as usize] = reference.unoccluded[m as usize].1[idx as usize];
+    }
+    for &(slot, _) in &fp.triangles {
+        s.set.tris[slot as usize] = posed.set.tris[slot as usize];
+    }
+    s.set.restore_nodes(&posed.set, &fp.leaves, &fp.inner);
+    for (mi, list) in fp.vertices.iter().enumerate() {
+        for &v in list {
+            s.vertices[mi][v as usize] = posed.vertices[mi][v as usize];
+        }
+    }
+    for &j in &fp.joints {
+        s.skin[j] = posed.skin[j];
+    }
+    if fp.from < skel.len() {
+        s.model[fp.from..].copy_from_slice(&posed.model[fp.from..]);
+    }
+    times.total_ms = ms(t0);
+    tracing::trace!(
+        unit = %req.units[k].name,
+        sign,
+        moved_triangles = fp.triangles.len(),
+        rect_pixels = rect.pixel_count(),
+        retraced,
+        "perturbation"
+    );
+    (times, stats, retraced)
+}

@@ -1,0 +1,250 @@
+//! The step plan: per character and unit set, what each unit's joints can move —
+//! vertices, triangles (as BVH slots), BVH nodes — bound to the template BVH.
+use crate::rig::WarpUnit;
+use crate::scene::{MeshBind, Scene};
+use crate::trace::{PartId, TriangleSet};
+use obvhs::bvh2::Bvh2;
+use std::sync::Arc;
+
+/// Where a character triangle's corners come from.
+#[derive(Clone, Copy, Debug)]
+pub(super) enum Corners {
+    Mesh { mesh: u32, tri: u32 },
+    Prop { prop: u32, tri: u32 },
+}
+
+/// What one unit's joints can move.
+#[derive(Debug, Default)]
+pub(super) struct Footprint {
+    /// Partial forward kinematics starts here.
+    pub(super) from: usize,
+    /// Joints whose model matrix the unit changes.
+    pub(super) joints: Vec<usize>,
+    /// Per character mesh, the vertices that follow those joints.
+    pub(super) vertices: Vec<Vec<u32>>,
+    /// Props attached below the unit.
+    pub(super) props: Vec<u32>,
+    /// Moved triangles: index among the character's triangles (mesh after mesh, then
+    /// props) and corners.
+    pub(super) inputs: Vec<(u32, Corners)>,
+    /// Moved triangles by BVH slot of the bound template, with their corners.
+    pub(super) triangles: Vec<(u32, Corners)>,
+    /// Bitset over BVH slots of `triangles`.
+    pub(super) moved: Vec<u64>,
+    /// BVH leaves holding a moved slot.
+    pub(super) leaves: Vec<u32>,
+    /// Inner nodes above `leaves`, children before parents.
+    pub(super) inner: Vec<u32>,
+}
+
+impl Footprint {
+    #[inline]
+    pub(super) fn moves_slot(&self, slot: u32) -> bool {
+        self.moved[slot as usize >> 6] & (1 << (slot & 63)) != 0
+    }
+}
+
+/// Per scene character and unit set: each unit's footprint (what its joints move), bound to the BVH
+/// topology the step evaluator refits. Built once, re-bound when that BVH is rebuilt.
+pub struct StepPlan {
+    pub(super) footprints: Vec<Footprint>,
+    /// Held, so that its address cannot be reused by another character.
+    pub(super) character: Arc<crate::scene::CharacterModel>,
+    pub(super) prop_joints: Vec<usize>,
+    /// The scene's part ids of the character's and the props' triangles: the template
+    /// and the workers' copies carry them.
+    pub(super) parts: (Vec<PartId>, Vec<PartId>),
+    pub(super) unit_dofs: Vec<Vec<(usize, bool)>>,
+    /// Generation of the template the slots refer to (0 = unbound).
+    pub(super) bound_to: u64,
+}
+
+pub(super) fn unit_key(units: &[WarpUnit]) -> Vec<Vec<(usize, bool)>> {
+    units
+        .iter()
+        .map(|u| u.dofs.iter().map(|d| (d.joint, d.weight != 0.0)).collect())
+        .collect()
+}
+
+impl StepPlan {
+    /// Finds what each unit moves on `scene`'s character (unbound: call
+    /// `StepPlan::bind` before use).
+    pub fn new(scene: &Scene, units: &[WarpUnit]) -> StepPlan {
+        let character = &scene.character;
+        let skel = &character.skeleton;
+        let footprints = units
+            .iter()
+            .map(|unit| {
+                let mut moved_joint = vec![false; skel.len()];
+                for d in unit.dofs.iter().filter(|d| d.weight != 0.0) {
+                    for (j, m) in moved_joint.iter_mut().enumerate() {
+                        if j == d.joint || skel.is_descendant(j, d.joint) {
+                            *m = true;
+                        }
+                    }
+                }
+                let joints: Vec<usize> = (0..skel.len()).filter(|&j| moved_joint[j]).collect();
+                let mut fp = Footprint {
+                    from: unit.first_joint().min(skel.len()),
+                    ..Footprint::default()
+                };
+                if joints.is_empty() {
+                    fp.vertices = vec![Vec::new(); character.meshes.len()];
+                    return fp;
+                }
+                let mut input = 0u32;
+                for (mi, mesh) in character.meshes.iter().enumerate() {
+                    let moved_vertex: Vec<bool> = match &mesh.bind {
+                        MeshBind::Skinned(s) => s
+                            .joints
+                            .iter()
+                            .zip(&s.weights)
+                            .map(|(js, ws)| {
+                                (0..4).any(|k| ws[k] != 0.0 && moved_joint[js[k] as usize])
+                            })
+                            .collect(),
+                        MeshBind::Rigid { joint, positions } => {
+                            vec![moved_joint[*joint]; positions.len()]
+                        }
+                    };
+                    fp.vertices.push(
+                        (0..moved_vertex.len() as u32)
+                            .filter(|&v| moved_vertex[v as usize])
+                            .collect(),
+                    );
+                    for (t, tri) in mesh.triangles.iter().enumerate() {
+                        if tri.iter().any(|&v| moved_vertex[v as usize]) {
+                            fp.inputs.push((
+                                input + t as u32,
+                                Corners::Mesh {
+                                    mesh: mi as u32,
+                                    tri: t as u32,
+                                },
+                            ));
+                        }
+                    }
+                    input += mesh.triangles.len() as u32;
+                }
+                for (pi, prop) in scene.props.iter().enumerate() {
+                    let n = prop.model.triangles.len() as u32;
+                    if moved_joint[prop.joint] {
+                        fp.props.push(pi as u32);
+                        for t in 0..n {
+                            fp.inputs.push((
+                                input + t,
+                                Corners::Prop {
+                                    prop: pi as u32,
+                                    tri: t,
+                                },
+                            ));
+                        }
+                    }
+                    input += n;
+                }
+                fp.joints = joints;
+                fp
+            })
+            .collect();
+        StepPlan {
+            footprints,
+            character: scene.character.clone(),
+            prop_joints: scene.props.iter().map(|p| p.joint).collect(),
+            parts: {
+                let (t, p) = scene.character_parts();
+                (t.to_vec(), p.to_vec())
+            },
+            unit_dofs: unit_key(units),
+            bound_to: 0,
+        }
+    }
+
+    /// Maps every footprint onto the slots and nodes of `template`'s BVH.
+    pub(super) fn bind(&mut self, template: &TriangleSet, generation: u64) {
+        let n_slots = template.order.len();
+        let mut slot_of = vec![0u32; n_slots];
+        for (slot, &input) in template.order.iter().enumerate() {
+            slot_of[input as usize] = slot as u32;
+        }
+        let mut leaf_of = vec![u32::MAX; n_slots];
+        let mut parents = Vec::new();
+        let mut depth = Vec::new();
+        if let Some(bvh) = template.bvh.as_ref() {
+            for (i, node) in bvh.nodes.iter().enumerate() {
+                if node.is_leaf() {
+                    for s in node.first_index..node.first_index + node.prim_count {
+                        leaf_of[s as usize] = i as u32;
+                    }
+                }
+            }
+            Bvh2::compute_parents(&bvh.nodes, &mut parents);
+            depth = vec![0u32; bvh.nodes.len()];
+            let mut stack = vec![(0usize, 0u32)];
+            while let Some((i, d)) = stack.pop() {
+                depth[i] = d;
+                let node = &bvh.nodes[i];
+                if !node.is_leaf() {
+                    stack.push((node.first_index as usize, d + 1));
+                    stack.push((node.first_index as usize + 1, d + 1));
+                }
+            }
+        }
+        let mut is_leaf = vec![false; parents.len()];
+        let mut is_inner = vec![false; parents.len()];
+        for fp in &mut self.footprints {
+            fp.triangles.clear();
+            fp.triangles.extend(
+                fp.inputs
+                    .iter()
+                    .filter(|(i, _)| (*i as usize) < n_slots)
+                    .map(|&(i, c)| (slot_of[i as usize], c)),
+            );
+            // Slot order: rewriting and restoring triangles then walks memory forward.
+            fp.triangles.sort_unstable_by_key(|&(slot, _)| slot);
+            fp.moved = vec![0; n_slots.div_ceil(64)];
+            fp.leaves.clear();
+            fp.inner.clear();
+            for &(slot, _) in &fp.triangles {
+                fp.moved[slot as usize >> 6] |= 1 << (slot & 63);
+                let leaf = leaf_of[slot as usize];
+                if leaf != u32::MAX && !is_leaf[leaf as usize] {
+                    is_leaf[leaf as usize] = true;
+                    fp.leaves.push(leaf);
+                    let mut i = leaf as usize;
+                    while i != 0 {
+                        i = parents[i] as usize;
+                        if is_inner[i] {
+                            break;
+                        }
+                        is_inner[i] = true;
+                        fp.inner.push(i as u32);
+                    }
+                }
+            }
+            for &l in &fp.leaves {
+                is_leaf[l as usize] = false;
+            }
+            for &i in &fp.inner {
+                is_inner[i as usize] = false;
+            }
+            fp.inner
+                .sort_by_key(|&i| std::cmp::Reverse(depth[i as usize]));
+        }
+        self.bound_to = generation;
+    }
+
+    /// Whether this plan was built for `scene`'s character, props and part ids and for
+    /// `units`.
+    pub fn fits(&self, scene: &Scene, units: &[WarpUnit]) -> bool {
+        let (t, p) = scene.character_parts();
+        Arc::ptr_eq(&self.character, &scene.character)
+            && self.parts.0 == t
+            && self.parts.1 == p
+            && self.prop_joints.len() == scene.props.len()
+            && self
+                .prop_joints
+                .iter()
+                .zip(&scene.props)
+                .all(|(&j, p)| j == p.joint)
+            && self.unit_dofs == unit_key(units)
+    }
+}

@@ -1,0 +1,246 @@
+//! The reference evaluation of a step: θ posed, traced once over the character's
+//! window, with the per-pixel caches perturbations start from (environment and
+//! character hits, shadow-dependent pixels, unoccluded pixels, moved bounds).
+use super::plan::StepPlan;
+use super::StageTimes;
+use super::{inflated, Ctx, StepRequest, StepValues};
+use crate::features::{feature_for, FeatureInput};
+use crate::ms;
+use crate::scene::PosedCharacter;
+use crate::trace::{
+    lit_with_bounds, Camera, PartMask, PixelTracer, PixelWindow, SampleBuffer, Shading,
+    TriangleSet, NO_HIT,
+};
+use glam::Vec3A;
+use obvhs::aabb::Aabb;
+use rayon::prelude::*;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// The reference evaluation of a step and its per-pixel caches.
+#[derive(Default)]
+pub(super) struct Reference {
+    pub(super) posed: Option<PosedCharacter>,
+    pub(super) window: PixelWindow,
+    pub(super) feature_window: PixelWindow,
+    /// Per pixel: environment hit `(t, triangle)`, `t = ∞` for none (valid in `window`).
+    pub(super) env: Vec<(f32, u32)>,
+    /// Per pixel: character hit `(t, slot)`, `t = ∞` for none.
+    pub(super) hit: Vec<(f32, u32)>,
+    pub(super) samples: SampleBuffer,
+    /// Pixels whose lit/unlit decision cast shadow rays.
+    pub(super) shadow_dependent: Vec<u32>,
+    /// Per distinct visibility mask, its unoccluded pixels.
+    pub(super) unoccluded: Vec<(PartMask, Vec<bool>)>,
+    /// Per unit, its moved triangles' bounds at θ.
+    pub(super) before: Vec<Aabb>,
+    /// Per BVH node of the template, the parts below it.
+    pub(super) node_parts: Arc<Vec<PartMask>>,
+    pub(super) template_generation: u64,
+    /// What `env` was traced for: the environment hits stay valid while the camera and
+    /// the environment do, from step to step.
+    /// Holding the environment keeps its address from being reused by another.
+    pub(super) env_for: Option<(Camera, Arc<TriangleSet>)>,
+    /// Per pixel, whether `env` holds its environment hit.
+    pub(super) env_known: Vec<bool>,
+    /// Per unit and visibility mask, the bounds at θ of its moved triangles in the mask
+    /// (inflated like every box a slab test here meets).
+    pub(super) before_masked: Vec<Vec<Aabb>>,
+}
+
+/// Poses θ in full, traces its window and fills the per-pixel caches; writes the
+/// features of θ into `values.center`.
+pub(super) fn build_reference(
+    r: &mut Reference,
+    plan: &StepPlan,
+    req: &StepRequest,
+    posed: PosedCharacter,
+    pose_times: crate::scene::PoseTimes,
+    values: &mut StepValues,
+) -> StageTimes {
+    let scene = req.scene;
+    let camera = req.camera;
+    let t0 = Instant::now();
+    let t1 = Instant::now();
+    let ctx = Ctx {
+        scene,
+        origin: Vec3A::from(camera.position),
+    };
+    let set = &posed.set;
+    r.window = PixelWindow::of(set, camera);
+    let n = camera.pixel_count();
+    let w = camera.width as usize;
+    r.samples.resize(camera.width, camera.height);
+    let same_env = r
+        .env_for
+        .as_ref()
+        .is_some_and(|(c, e)| c == camera && Arc::ptr_eq(e, &scene.environment));
+    if !same_env || r.env.len() != n {
+        r.env_for = Some((*camera, scene.environment.clone()));
+        r.env.clear();
+        r.env.resize(n, NO_HIT);
+        r.env_known.clear();
+        r.env_known.resize(n, false);
+    }
+    r.hit.clear();
+    r.hit.resize(n, NO_HIT);
+    let window = r.window;
+    let tracer = ctx.tracer(set);
+    let (primary, shadow) = r
+        .samples
+        .part
+        .par_chunks_mut(w)
+        .zip(r.samples.lit.par_chunks_mut(w))
+        .zip(r.env.par_chunks_mut(w))
+        .zip(r.hit.par_chunks_mut(w))
+        .zip(r.env_known.par_chunks_mut(w))
+        .enumerate()
+        .map(|(j, ((((part, lit), env), hit), known))| {
+            if (j as u32) < window.y0 || (j as u32) >= window.y1 {
+                return (0u64, 0u64);
+            }
+            let mut shadow = 0u64;
+            for i in window.x0 as usize..window.x1 as usize {
+                let dir = camera.ray_direction(i as u32, j as u32);
+                if !known[i] {
+                    env[i] = tracer.env_hit(dir);
+                    known[i] = true;
+                }
+                let px = tracer.trace(dir, env[i], NO_HIT, Shading::Decide);
+                env[i] = px.env;
+                hit[i] = px.hit;
+                part[i] = px.part;
+                lit[i] = px.lit;
+                shadow += px.shadow_rays as u64;
+            }
+            (window.x1 as u64 - window.x0 as u64, shadow)
+        })
+        .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
+    values.stats.primary_rays += primary;
+    values.stats.shadow_rays += shadow;
+    // Which pixels' decisions an occluder could change: those that cast shadow rays.
+    // Re-deciding is cheap next to tracing, so find them again rather than storing
+    // counts per pixel during the parallel pass.
+    r.shadow_dependent.clear();
+    if scene.perception.lighting_enabled && scene.lights.iter().any(|l| l.casts_shadows) {
+        for j in window.y0..window.y1 {
+            for i in window.x0..window.x1 {
+                let k = (j as usize) * w + i as usize;
+                let (t, slot) = r.hit[k];
+                if !t.is_finite() {
+                    continue;
+                }
+                let dir = camera.ray_direction(i, j);
+                let p = ctx.origin + dir * t;
+                let nrm = PixelTracer::facing_normal(set, slot as usize, dir);
+                let albedo = set.albedo_at(slot as usize, p);
+                let d = lit_with_bounds(
+                    &scene.lights,
+                    scene.perception.ambient,
+                    scene.perception.tau,
+                    albedo,
+                    p,
+                    nrm,
+                    |_, _, _| false,
+                );
+                let d2 = lit_with_bounds(
+                    &scene.lights,
+                    scene.perception.ambient,
+                    scene.perception.tau,
+                    albedo,
+                    p,
+                    nrm,
+                    |_, _, _| true,
+                );
+                // Undecided by the bounds alone when all-clear and all-shadowed differ.
+                if d.lit != d2.lit {
+                    r.shadow_dependent.push(k as u32);
+                }
+            }
+        }
+    }
+    // Unoccluded pixels per distinct visibility mask.
+    let mut masks: Vec<PartMask> = Vec::new();
+    for q in req.queries {
+        let f = feature_for(q.kind).expect("validated");
+        if f.needs_unoccluded() && !masks.contains(&q.mask) {
+            masks.push(q.mask);
+        }
+    }
+    r.unoccluded
+        .resize_with(masks.len(), || (PartMask::default(), Vec::new()));
+    r.unoccluded.truncate(masks.len());
+    let node_parts = &r.node_parts;
+    for (slot, mask) in r.unoccluded.iter_mut().zip(&masks) {
+        slot.0 = *mask;
+        slot.1.clear();
+        slot.1.resize(n, false);
+        slot.1.par_chunks_mut(w).enumerate().for_each(|(j, row)| {
+            if (j as u32) < window.y0 || (j as u32) >= window.y1 {
+                return;
+            }
+            for i in window.x0..window.x1 {
+                let dir = camera.ray_direction(i, j as u32);
+                row[i as usize] = set.hits_any_in_pruned(node_parts, ctx.origin, dir, mask);
+            }
+        });
+        values.stats.primary_rays += window.pixel_count();
+    }
+    let trace_ms = ms(t1);
+
+    let t2 = Instant::now();
+    r.feature_window = window.union(req.previous.map_or(PixelWindow::EMPTY, |p| {
+        PixelWindow::of_parts(p, camera.width)
+    }));
+    values.center = req
+        .queries
+        .iter()
+        .map(|q| {
+            feature_for(q.kind)
+                .expect("validated")
+                .evaluate(&FeatureInput {
+                    samples: &r.samples,
+                    mask: &q.mask,
+                    unoccluded: r
+                        .unoccluded
+                        .iter()
+                        .find(|(m, _)| *m == q.mask)
+                        .map(|(_, b)| &b[..]),
+                    previous: req.previous,
+                    window: r.feature_window,
+                })
+        })
+        .collect();
+    let features_ms = ms(t2);
+    // Each unit's moved bounds at θ, overall and per visibility mask (one pass each).
+    let masks = &r.unoccluded;
+    let (before, before_masked): (Vec<Aabb>, Vec<Vec<Aabb>>) = plan
+        .footprints
+        .par_iter()
+        .map(|fp| {
+            let mut all = Aabb::INVALID;
+            let mut masked = vec![Aabb::INVALID; masks.len()];
+            for &(slot, _) in &fp.triangles {
+                let b = set.tris[slot as usize].aabb();
+                all = all.union(&b);
+                for ((mask, _), m) in masks.iter().zip(masked.iter_mut()) {
+                    if mask.contains(set.part[slot as usize]) {
+                        *m = m.union(&b);
+                    }
+                }
+            }
+            (all, masked.into_iter().map(inflated).collect())
+        })
+        .unzip();
+    r.before = before;
+    r.before_masked = before_masked;
+    r.posed = Some(posed);
+    StageTimes {
+        pose_ms: pose_times.fk_ms,
+        skin_ms: pose_times.skin_ms,
+        bvh_ms: pose_times.bvh_ms,
+        trace_ms,
+        features_ms,
+        total_ms: ms(t0) + pose_times.fk_ms + pose_times.skin_ms + pose_times.bvh_ms,
+    }
+}
