@@ -162,42 +162,155 @@ pub fn retarget_clip(
         ));
     }
     let times = key_times(clip.duration, frame_rate_hz)?;
+    let rig = Rig::new(source, source_roles, target, target_roles)?;
+    let hips = HipsMap::new(&rig, clip, &times)?;
 
-    // Rest poses.
-    let src_rest_pos = model_positions(source, &source.rest);
-    let tgt_rest_pos = model_positions(target, &target.rest);
-    let src_rest_rot = model_rotations(source, &source.rest);
-    let tgt_rest_rot = model_rotations(target, &target.rest);
-    let bs = source_roles.body_frame(source);
-    let bt = target_roles.body_frame(target);
-    let basis = |b: &crate::rig::roles::BodyFrame| Mat3::from_cols(b.left, b.up, b.forward);
-    let (ms, mt) = (basis(&bs), basis(&bt));
-    for (m, what) in [(ms, Input::Roles), (mt, Input::TargetRoles)] {
-        if !m.is_finite() || (m.determinant() - 1.0).abs() > 1e-3 {
-            return Err(EngineError::invalid(
-                what,
-                "the rest pose gives degenerate body axes (head, hips and shoulders in line)",
-            ));
+    // One rotation series per driven joint (target order), and the hips' positions.
+    let driven_joints: Vec<usize> = (0..target.len())
+        .filter(|&j| rig.driven[j].is_some())
+        .collect();
+    let mut rot_keys: Vec<Vec<Quat>> = vec![Vec::with_capacity(times.len()); driven_joints.len()];
+    let mut hips_keys: Vec<Vec3> = Vec::with_capacity(times.len());
+    let mut frame = FrameBuffers::new(&rig);
+    for &t in &times {
+        let p_src = frame.pose(&rig, clip, t);
+        for (k, &j) in driven_joints.iter().enumerate() {
+            let mut q = frame.tgt_local[j];
+            if let Some(prev) = rot_keys[k].last() {
+                if prev.dot(q) < 0.0 {
+                    q = -q;
+                }
+            }
+            rot_keys[k].push(q);
         }
+        hips_keys.push(hips.place(&rig, p_src[rig.source_roles.hips]));
     }
-    // Source model → target model.
-    let c = Quat::from_mat3(&(mt * ms.transpose())).normalize();
-    let c_inv = c.conjugate();
 
-    let src_extent = extent(&src_rest_pos);
-    let tgt_extent = extent(&tgt_rest_pos);
-    let maps = mappings(
-        source,
-        source_roles,
-        &src_rest_pos,
-        target,
-        target_roles,
-        &tgt_rest_pos,
-    );
-
-    // Bone constants.
-    let bones: Vec<Option<BoneRest>> = maps
+    let mut tracks: Vec<Track> = driven_joints
         .iter()
+        .zip(rot_keys)
+        .map(|(&joint, keys)| Track {
+            joint,
+            times: times.clone(),
+            values: TrackValues::Rotation(keys),
+            interpolation: Interpolation::Linear,
+        })
+        .collect();
+    tracks.push(Track {
+        joint: target_roles.hips,
+        times,
+        values: TrackValues::Translation(hips_keys),
+        interpolation: Interpolation::Linear,
+    });
+    Ok(Clip {
+        name: name.to_string(),
+        duration: clip.duration,
+        tracks,
+    })
+}
+
+/// Everything the two rest poses fix: the body rotation from source to target model
+/// space, the joint mappings with their bone constants, and which target joint each
+/// mapping drives.
+struct Rig<'a> {
+    source: &'a Skeleton,
+    source_roles: &'a RoleMap,
+    target: &'a Skeleton,
+    target_roles: &'a RoleMap,
+    src_rest_pos: Vec<Vec3>,
+    tgt_rest_pos: Vec<Vec3>,
+    src_rest_rot: Vec<Quat>,
+    tgt_rest_rot: Vec<Quat>,
+    src_extent: f32,
+    tgt_extent: f32,
+    /// The body frames' up axes.
+    src_up: Vec3,
+    tgt_up: Vec3,
+    /// Source model → target model, and back.
+    c: Quat,
+    c_inv: Quat,
+    maps: Vec<Mapping>,
+    bones: Vec<Option<BoneRest>>,
+    /// Which mapping a joint without its own bone inherits A and W from: the bone
+    /// ending at it.
+    inherit: Vec<Option<usize>>,
+    /// Per target joint, the mapping that drives it.
+    driven: Vec<Option<usize>>,
+}
+
+impl<'a> Rig<'a> {
+    fn new(
+        source: &'a Skeleton,
+        source_roles: &'a RoleMap,
+        target: &'a Skeleton,
+        target_roles: &'a RoleMap,
+    ) -> Result<Self> {
+        let src_rest_pos = model_positions(source, &source.rest);
+        let tgt_rest_pos = model_positions(target, &target.rest);
+        let bs = source_roles.body_frame(source);
+        let bt = target_roles.body_frame(target);
+        let basis = |b: &crate::rig::roles::BodyFrame| Mat3::from_cols(b.left, b.up, b.forward);
+        let (ms, mt) = (basis(&bs), basis(&bt));
+        for (m, what) in [(ms, Input::Roles), (mt, Input::TargetRoles)] {
+            if !m.is_finite() || (m.determinant() - 1.0).abs() > 1e-3 {
+                return Err(EngineError::invalid(
+                    what,
+                    "the rest pose gives degenerate body axes (head, hips and shoulders in line)",
+                ));
+            }
+        }
+        let c = Quat::from_mat3(&(mt * ms.transpose())).normalize();
+        let maps = mappings(
+            source,
+            source_roles,
+            &src_rest_pos,
+            target,
+            target_roles,
+            &tgt_rest_pos,
+        );
+        let (src_extent, tgt_extent) = (extent(&src_rest_pos), extent(&tgt_rest_pos));
+        let bones = bone_constants(
+            &maps,
+            c,
+            (&src_rest_pos, src_extent),
+            (&tgt_rest_pos, tgt_extent),
+        );
+        let inherit = inherited(&maps, &bones);
+        let mut driven: Vec<Option<usize>> = vec![None; target.len()];
+        for (i, m) in maps.iter().enumerate() {
+            driven[m.tgt] = Some(i);
+        }
+        Ok(Rig {
+            source,
+            source_roles,
+            target,
+            target_roles,
+            src_rest_rot: model_rotations(source, &source.rest),
+            tgt_rest_rot: model_rotations(target, &target.rest),
+            src_rest_pos,
+            tgt_rest_pos,
+            src_extent,
+            tgt_extent,
+            src_up: bs.up,
+            tgt_up: bt.up,
+            c,
+            c_inv: c.conjugate(),
+            maps,
+            bones,
+            inherit,
+            driven,
+        })
+    }
+}
+
+/// Per mapping with a limb bone long enough in both rest poses, its constants.
+fn bone_constants(
+    maps: &[Mapping],
+    c: Quat,
+    (src_rest_pos, src_extent): (&[Vec3], f32),
+    (tgt_rest_pos, tgt_extent): (&[Vec3], f32),
+) -> Vec<Option<BoneRest>> {
+    maps.iter()
         .map(|m| {
             let (sc, tc) = m.bone?;
             let s = c * (src_rest_pos[sc] - src_rest_pos[m.src]);
@@ -215,11 +328,12 @@ pub fn retarget_clip(
                 alpha,
             })
         })
-        .collect();
-    // Which mapping a joint without its own bone inherits A and W from: the bone ending
-    // at it.
-    let inherit: Vec<Option<usize>> = maps
-        .iter()
+        .collect()
+}
+
+/// For a mapping without its own bone, the mapping whose bone ends at its joint.
+fn inherited(maps: &[Mapping], bones: &[Option<BoneRest>]) -> Vec<Option<usize>> {
+    maps.iter()
         .enumerate()
         .map(|(i, m)| {
             if bones[i].is_some() {
@@ -230,155 +344,164 @@ pub fn retarget_clip(
                 .find(|(k, o)| bones[*k].is_some() && o.bone.map(|b| b.1) == Some(m.tgt))
                 .map(|(k, _)| k)
         })
-        .collect();
-    let mut driven: Vec<Option<usize>> = vec![None; target.len()];
-    for (i, m) in maps.iter().enumerate() {
-        driven[m.tgt] = Some(i);
-    }
+        .collect()
+}
 
-    // Hips translation constants.
-    let hips_s = source_roles.hips;
-    let hips_t = target_roles.hips;
-    let src_leg = leg_joints(source, source_roles);
-    let tgt_leg = leg_joints(target, target_roles);
-    let lowest = |pos: &[Vec3], joints: &[usize], up: Vec3| {
-        joints
-            .iter()
-            .map(|&j| pos[j].dot(up))
-            .fold(f32::INFINITY, f32::min)
-    };
-    let h_s = src_rest_pos[hips_s].dot(bs.up) - lowest(&src_rest_pos, &src_leg, bs.up);
-    let h_t = tgt_rest_pos[hips_t].dot(bt.up) - lowest(&tgt_rest_pos, &tgt_leg, bt.up);
-    let use_legs =
-        h_s.is_finite() && h_t.is_finite() && h_s > 1e-3 * src_extent && h_t > 1e-3 * tgt_extent;
-    let ratio = if use_legs {
-        h_t / h_s
-    } else {
-        let ls = (src_rest_pos[source_roles.head] - src_rest_pos[hips_s]).length();
-        let lt = (tgt_rest_pos[target_roles.head] - tgt_rest_pos[hips_t]).length();
-        if ls > EPS_REL * src_extent {
-            lt / ls
+/// How the source hips' path maps onto the target's: scaled by leg length (or torso
+/// length when a rig has no usable legs) about a floor point under each hips, then into
+/// the target hips' parent space.
+struct HipsMap {
+    ratio: f32,
+    origin_s: Vec3,
+    origin_t: Vec3,
+    parent_inv: Mat4,
+}
+
+impl HipsMap {
+    fn new(rig: &Rig, clip: &Clip, times: &[f32]) -> Result<Self> {
+        let (source, target) = (rig.source, rig.target);
+        let (hips_s, hips_t) = (rig.source_roles.hips, rig.target_roles.hips);
+        let (src_pos, tgt_pos) = (&rig.src_rest_pos, &rig.tgt_rest_pos);
+        let src_leg = leg_joints(source, rig.source_roles);
+        let tgt_leg = leg_joints(target, rig.target_roles);
+        let lowest = |pos: &[Vec3], joints: &[usize], up: Vec3| {
+            joints
+                .iter()
+                .map(|&j| pos[j].dot(up))
+                .fold(f32::INFINITY, f32::min)
+        };
+        let (up_s, up_t) = (rig.src_up, rig.tgt_up);
+        let h_s = src_pos[hips_s].dot(up_s) - lowest(src_pos, &src_leg, up_s);
+        let h_t = tgt_pos[hips_t].dot(up_t) - lowest(tgt_pos, &tgt_leg, up_t);
+        let use_legs = h_s.is_finite()
+            && h_t.is_finite()
+            && h_s > 1e-3 * rig.src_extent
+            && h_t > 1e-3 * rig.tgt_extent;
+        let ratio = if use_legs {
+            h_t / h_s
         } else {
-            1.0
+            let ls = (src_pos[rig.source_roles.head] - src_pos[hips_s]).length();
+            let lt = (tgt_pos[rig.target_roles.head] - tgt_pos[hips_t]).length();
+            if ls > EPS_REL * rig.src_extent {
+                lt / ls
+            } else {
+                1.0
+            }
+        };
+        let (origin_s, origin_t) = if use_legs {
+            // The floor under the source: the lowest any leg joint goes in the clip.
+            let mut locals = source.rest.clone();
+            let mut floor = f32::INFINITY;
+            for &t in times {
+                locals.copy_from_slice(&source.rest);
+                clip.sample(t, &mut locals);
+                let pos = model_positions(source, &locals);
+                floor = floor.min(lowest(&pos, &src_leg, up_s));
+            }
+            let p = src_pos[hips_s];
+            let o_s = p - up_s * (p.dot(up_s) - floor);
+            (o_s, tgt_pos[hips_t] - up_t * h_t)
+        } else {
+            (src_pos[hips_s], tgt_pos[hips_t])
+        };
+        let parent_model = match target.parents[hips_t] {
+            Some(p) => {
+                let mut m = vec![Mat4::IDENTITY; target.len()];
+                local_to_model(target, Mat4::IDENTITY, &target.rest, 0, &mut m);
+                m[p]
+            }
+            None => Mat4::IDENTITY,
+        };
+        let parent_inv = parent_model.inverse();
+        if !parent_inv.is_finite() {
+            return Err(EngineError::invalid(
+                Input::TargetSkeleton,
+                "the hips' parent has a singular rest transform",
+            ));
         }
-    };
-    let mut locals = source.rest.clone();
-    let (origin_s, origin_t) = if use_legs {
-        // The floor under the source: the lowest any leg joint goes in the clip.
-        let mut floor = f32::INFINITY;
-        for &t in &times {
-            locals.copy_from_slice(&source.rest);
-            clip.sample(t, &mut locals);
-            let pos = model_positions(source, &locals);
-            floor = floor.min(lowest(&pos, &src_leg, bs.up));
-        }
-        let p = src_rest_pos[hips_s];
-        let o_s = p - bs.up * (p.dot(bs.up) - floor);
-        (o_s, tgt_rest_pos[hips_t] - bt.up * h_t)
-    } else {
-        (src_rest_pos[hips_s], tgt_rest_pos[hips_t])
-    };
-    let hips_parent_model = match target.parents[hips_t] {
-        Some(p) => {
-            let mut m = vec![Mat4::IDENTITY; target.len()];
-            local_to_model(target, Mat4::IDENTITY, &target.rest, 0, &mut m);
-            m[p]
-        }
-        None => Mat4::IDENTITY,
-    };
-    let hips_parent_inv = hips_parent_model.inverse();
-    if !hips_parent_inv.is_finite() {
-        return Err(EngineError::invalid(
-            Input::TargetSkeleton,
-            "the hips' parent has a singular rest transform",
-        ));
+        Ok(HipsMap {
+            ratio,
+            origin_s,
+            origin_t,
+            parent_inv,
+        })
     }
 
-    // Output buffers: one rotation series per driven joint (target order).
-    let driven_joints: Vec<usize> = (0..target.len()).filter(|&j| driven[j].is_some()).collect();
-    let mut rot_keys: Vec<Vec<Quat>> = vec![Vec::with_capacity(times.len()); driven_joints.len()];
-    let mut hips_keys: Vec<Vec3> = Vec::with_capacity(times.len());
+    /// The target hips' local translation for a source hips position.
+    fn place(&self, rig: &Rig, p_src_hips: Vec3) -> Vec3 {
+        let p = self.origin_t + self.ratio * (rig.c * (p_src_hips - self.origin_s));
+        self.parent_inv.transform_point3(p)
+    }
+}
 
-    let mut delta = vec![Quat::IDENTITY; maps.len()];
-    let mut corr: Vec<(Quat, Quat)> = vec![(Quat::IDENTITY, Quat::IDENTITY); maps.len()];
-    let mut tgt_global = vec![Quat::IDENTITY; target.len()];
-    let mut tgt_local = vec![Quat::IDENTITY; target.len()];
-    for &t in &times {
-        locals.copy_from_slice(&source.rest);
-        clip.sample(t, &mut locals);
-        let g_src = model_rotations(source, &locals);
-        let p_src = model_positions(source, &locals);
+/// Per-frame work buffers of a retarget.
+struct FrameBuffers {
+    locals: Vec<Transform>,
+    delta: Vec<Quat>,
+    corr: Vec<(Quat, Quat)>,
+    tgt_global: Vec<Quat>,
+    /// The retargeted pose's local rotations, target order.
+    tgt_local: Vec<Quat>,
+}
+
+impl FrameBuffers {
+    fn new(rig: &Rig) -> Self {
+        FrameBuffers {
+            locals: rig.source.rest.clone(),
+            delta: vec![Quat::IDENTITY; rig.maps.len()],
+            corr: vec![(Quat::IDENTITY, Quat::IDENTITY); rig.maps.len()],
+            tgt_global: vec![Quat::IDENTITY; rig.target.len()],
+            tgt_local: vec![Quat::IDENTITY; rig.target.len()],
+        }
+    }
+
+    /// Retargets the source pose at clip time `t` into `tgt_local`; returns the source
+    /// pose's model-space joint positions.
+    fn pose(&mut self, rig: &Rig, clip: &Clip, t: f32) -> Vec<Vec3> {
+        let (source, target) = (rig.source, rig.target);
+        self.locals.copy_from_slice(&source.rest);
+        clip.sample(t, &mut self.locals);
+        let g_src = model_rotations(source, &self.locals);
+        let p_src = model_positions(source, &self.locals);
         // Deltas and bone corrections.
-        for (i, m) in maps.iter().enumerate() {
-            let d_src = (g_src[m.src] * src_rest_rot[m.src].conjugate()).normalize();
-            delta[i] = (c * d_src * c_inv).normalize();
-            corr[i] = (Quat::IDENTITY, Quat::IDENTITY);
-            if let (Some(b), Some((sc, _))) = (bones[i], m.bone) {
-                let u = c * (p_src[sc] - p_src[m.src]);
+        for (i, m) in rig.maps.iter().enumerate() {
+            let d_src = (g_src[m.src] * rig.src_rest_rot[m.src].conjugate()).normalize();
+            self.delta[i] = (rig.c * d_src * rig.c_inv).normalize();
+            self.corr[i] = (Quat::IDENTITY, Quat::IDENTITY);
+            if let (Some(b), Some((sc, _))) = (rig.bones[i], m.bone) {
+                let u = rig.c * (p_src[sc] - p_src[m.src]);
                 let warped = match u.try_normalize() {
                     Some(u) => warp(u, &b),
                     None => b.r,
                 };
-                let now = delta[i] * b.a * b.r;
+                let now = self.delta[i] * b.a * b.r;
                 let w = Quat::from_rotation_arc(now.normalize(), warped);
-                corr[i] = (b.a, w);
+                self.corr[i] = (b.a, w);
             }
         }
-        for i in 0..maps.len() {
-            if let Some(k) = inherit[i] {
-                corr[i] = corr[k];
+        for i in 0..rig.maps.len() {
+            if let Some(k) = rig.inherit[i] {
+                self.corr[i] = self.corr[k];
             }
         }
         // Globals → locals, parents first.
         for j in 0..target.len() {
-            let parent = target.parents[j].map_or(Quat::IDENTITY, |p| tgt_global[p]);
-            match driven[j] {
+            let parent = target.parents[j].map_or(Quat::IDENTITY, |p| self.tgt_global[p]);
+            match rig.driven[j] {
                 Some(i) => {
-                    let (a, w) = corr[i];
-                    let g = (w * delta[i] * a * tgt_rest_rot[j]).normalize();
-                    tgt_global[j] = g;
-                    tgt_local[j] = (parent.conjugate() * g).normalize();
+                    let (a, w) = self.corr[i];
+                    let g = (w * self.delta[i] * a * rig.tgt_rest_rot[j]).normalize();
+                    self.tgt_global[j] = g;
+                    self.tgt_local[j] = (parent.conjugate() * g).normalize();
                 }
                 None => {
-                    tgt_local[j] = target.rest[j].rotation;
-                    tgt_global[j] = (parent * tgt_local[j]).normalize();
+                    self.tgt_local[j] = target.rest[j].rotation;
+                    self.tgt_global[j] = (parent * self.tgt_local[j]).normalize();
                 }
             }
         }
-        for (k, &j) in driven_joints.iter().enumerate() {
-            let mut q = tgt_local[j];
-            if let Some(prev) = rot_keys[k].last() {
-                if prev.dot(q) < 0.0 {
-                    q = -q;
-                }
-            }
-            rot_keys[k].push(q);
-        }
-        let p = origin_t + ratio * (c * (p_src[hips_s] - origin_s));
-        hips_keys.push(hips_parent_inv.transform_point3(p));
+        p_src
     }
-
-    let mut tracks: Vec<Track> = driven_joints
-        .iter()
-        .zip(rot_keys)
-        .map(|(&joint, keys)| Track {
-            joint,
-            times: times.clone(),
-            values: TrackValues::Rotation(keys),
-            interpolation: Interpolation::Linear,
-        })
-        .collect();
-    tracks.push(Track {
-        joint: hips_t,
-        times,
-        values: TrackValues::Translation(hips_keys),
-        interpolation: Interpolation::Linear,
-    });
-    Ok(Clip {
-        name: name.to_string(),
-        duration: clip.duration,
-        tracks,
-    })
 }
 
 /// The rest-pose-aware direction warp (module docs, step 3).

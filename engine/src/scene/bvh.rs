@@ -318,311 +318,391 @@ pub fn parse_bvh(text: &str) -> Result<BvhMotion> {
         .lines()
         .enumerate()
         .map(|(i, l)| (i + 1, l.split_whitespace().collect::<Vec<&str>>()));
-
-    // HIERARCHY keyword (first token of the file).
-    let mut seen_hierarchy = false;
-    let mut names: Vec<String> = Vec::new();
-    let mut parents: Vec<Option<usize>> = Vec::new();
-    let mut offsets: Vec<Option<Vec3>> = Vec::new();
-    let mut channels: Vec<Option<Vec<Channel>>> = Vec::new();
-    let mut end_sites: Vec<(usize, Vec3)> = Vec::new();
-    let mut stack: Vec<(Block, usize, String)> = Vec::new();
-    let mut pending: Option<Pending> = None;
+    let mut h = Hierarchy::default();
     let mut motion_line = None;
     let mut last_line = 0;
-
     'hier: for (no, toks) in lines.by_ref() {
         last_line = no;
         let mut i = 0;
         while i < toks.len() {
-            let tok = toks[i];
-            if !seen_hierarchy {
-                if !tok.eq_ignore_ascii_case("HIERARCHY") {
-                    return Err(err(
-                        no,
-                        format!("expected HIERARCHY at the start of the file, found '{tok}'"),
-                    ));
-                }
-                seen_hierarchy = true;
-                i += 1;
-                continue;
-            }
-            if let Some(p) = pending.take() {
-                if tok == "{" {
-                    stack.push((p.block, p.line, p.what));
-                    i += 1;
-                    continue;
-                }
-                return Err(err(
-                    no,
-                    format!(
-                        "expected '{{' after {} (line {}), found '{tok}'",
-                        p.what, p.line
-                    ),
-                ));
-            }
-            let kw = tok.to_ascii_uppercase();
-            match kw.as_str() {
-                "{" => {
-                    return Err(err(
-                        no,
-                        "unbalanced braces: '{' without ROOT/JOINT/End Site",
-                    ))
-                }
-                "}" => {
-                    match stack.pop() {
-                        None => return Err(err(no, "unbalanced braces: '}' without matching '{'")),
-                        Some((Block::EndSite { parent, offset }, _, _)) => {
-                            end_sites.push((parent, offset.unwrap_or(Vec3::ZERO)))
-                        }
-                        Some((Block::Joint(_), _, _)) => {}
-                    }
-                    i += 1;
-                }
-                "ROOT" | "JOINT" => {
-                    let parent = match stack.last() {
-                        None if kw == "ROOT" => None,
-                        Some((Block::Joint(p), _, _)) if kw == "JOINT" => Some(*p),
-                        None => return Err(err(no, "JOINT outside any ROOT")),
-                        Some((Block::Joint(_), _, _)) => {
-                            return Err(err(no, "ROOT inside another joint (unbalanced braces?)"))
-                        }
-                        Some((Block::EndSite { .. }, _, _)) => {
-                            return Err(err(no, format!("{tok} inside an End Site")))
-                        }
-                    };
-                    let mut end = i + 1;
-                    while end < toks.len() && toks[end] != "{" && toks[end] != "}" {
-                        end += 1;
-                    }
-                    if end == i + 1 {
-                        return Err(err(no, format!("{tok} without a name")));
-                    }
-                    if names.len() >= MAX_JOINTS {
-                        return Err(err(no, format!("more than {MAX_JOINTS} joints")));
-                    }
-                    let name = toks[i + 1..end].join(" ");
-                    let idx = names.len();
-                    names.push(name.clone());
-                    parents.push(parent);
-                    offsets.push(None);
-                    channels.push(None);
-                    pending = Some(Pending {
-                        block: Block::Joint(idx),
-                        line: no,
-                        what: format!("{tok} {name}"),
-                    });
-                    i = end;
-                }
-                "END" => {
-                    if !toks
-                        .get(i + 1)
-                        .is_some_and(|t| t.eq_ignore_ascii_case("Site"))
-                    {
-                        return Err(err(no, "expected 'End Site'"));
-                    }
-                    let parent = match stack.last() {
-                        Some((Block::Joint(p), _, _)) => *p,
-                        _ => return Err(err(no, "End Site outside a joint")),
-                    };
-                    pending = Some(Pending {
-                        block: Block::EndSite {
-                            parent,
-                            offset: None,
-                        },
-                        line: no,
-                        what: "End Site".into(),
-                    });
-                    i += 2;
-                }
-                "OFFSET" => {
-                    let mut v = [0.0f32; 3];
-                    for (k, c) in v.iter_mut().enumerate() {
-                        let t = toks
-                            .get(i + 1 + k)
-                            .filter(|t| **t != "{" && **t != "}")
-                            .ok_or_else(|| err(no, "OFFSET needs three numbers"))?;
-                        *c = parse_number(t, no, "OFFSET")?;
-                    }
-                    if toks.get(i + 4).is_some_and(|t| *t != "{" && *t != "}") {
-                        return Err(err(no, "OFFSET has more than three numbers"));
-                    }
-                    let slot = match stack.last_mut() {
-                        Some((Block::Joint(j), _, _)) => &mut offsets[*j],
-                        Some((Block::EndSite { offset, .. }, _, _)) => offset,
-                        None => return Err(err(no, "OFFSET outside a joint")),
-                    };
-                    if slot.is_some() {
-                        return Err(err(no, "second OFFSET in one block"));
-                    }
-                    *slot = Some(Vec3::from(v));
-                    i += 4;
-                }
-                "CHANNELS" => {
-                    let j = match stack.last() {
-                        Some((Block::Joint(j), _, _)) => *j,
-                        _ => return Err(err(no, "CHANNELS outside a joint")),
-                    };
-                    let n_tok = toks
-                        .get(i + 1)
-                        .ok_or_else(|| err(no, "CHANNELS without a count"))?;
-                    let n: usize = n_tok
-                        .parse()
-                        .map_err(|_| err(no, format!("CHANNELS count '{n_tok}' is not a count")))?;
-                    let mut end = i + 2;
-                    while end < toks.len() && toks[end] != "{" && toks[end] != "}" {
-                        end += 1;
-                    }
-                    let listed = &toks[i + 2..end];
-                    if listed.len() != n {
-                        return Err(err(
-                            no,
-                            format!(
-                                "CHANNELS declares {n} channels but lists {} names",
-                                listed.len()
-                            ),
-                        ));
-                    }
-                    let parsed = listed
-                        .iter()
-                        .map(|name| {
-                            Channel::parse(name)
-                                .ok_or_else(|| err(no, format!("unknown channel name '{name}'")))
-                        })
-                        .collect::<Result<Vec<_>>>()?;
-                    if channels[j].is_some() {
-                        return Err(err(no, format!("second CHANNELS for joint '{}'", names[j])));
-                    }
-                    channels[j] = Some(parsed);
-                    i = end;
-                }
-                "MOTION" => {
-                    if let Some(p) = &pending {
-                        return Err(err(
-                            no,
-                            format!(
-                                "MOTION while {} (line {}) has no '{{' block",
-                                p.what, p.line
-                            ),
-                        ));
-                    }
-                    if let Some((_, open_line, what)) = stack.last() {
-                        return Err(err(
-                            no,
-                            format!("MOTION while {what} (line {open_line}) is still open: unbalanced braces"),
-                        ));
-                    }
-                    if names.is_empty() {
-                        return Err(err(no, "no ROOT joint before MOTION"));
-                    }
-                    if i + 1 < toks.len() {
-                        return Err(err(
-                            no,
-                            format!("unexpected '{}' after MOTION", toks[i + 1]),
-                        ));
-                    }
+            match h.token(no, &toks, i)? {
+                Next::At(next) => i = next,
+                Next::Motion => {
                     motion_line = Some(no);
                     break 'hier;
                 }
-                "HIERARCHY" => return Err(err(no, "second HIERARCHY")),
-                _ => return Err(err(no, format!("unexpected '{tok}' in HIERARCHY"))),
             }
         }
     }
-
-    let eof = last_line + 1;
     let Some(motion_line) = motion_line else {
-        if !seen_hierarchy {
-            return Err(err(eof, "empty file: no HIERARCHY"));
-        }
-        if let Some(p) = &pending {
-            return Err(err(
-                eof,
-                format!(
-                    "unexpected end of file after {} (line {}): truncated file",
-                    p.what, p.line
-                ),
-            ));
-        }
-        if let Some((_, open_line, what)) = stack.last() {
-            return Err(err(
-                eof,
-                format!("unexpected end of file: {what} (line {open_line}) is not closed (truncated file or unbalanced braces)"),
-            ));
-        }
-        if names.is_empty() {
-            return Err(err(eof, "no ROOT joint"));
-        }
-        return Err(err(eof, "missing MOTION section (truncated file?)"));
+        return Err(h.unfinished(last_line + 1));
     };
-
-    let channels: Vec<Vec<Channel>> = channels
+    let channels: Vec<Vec<Channel>> = h
+        .channels
         .into_iter()
         .map(Option::unwrap_or_default)
         .collect();
     let row_len: usize = channels.iter().map(Vec::len).sum();
 
-    // Frames: n
-    let (frames_line, frame_count) = loop {
-        let Some((no, toks)) = lines.next() else {
+    let (frames_line, rest) = header_line(
+        &mut lines,
+        "frames",
+        "Frames: <count>",
+        err(
+            motion_line + 1,
+            "missing 'Frames:' after MOTION (truncated file)",
+        ),
+    )?;
+    let frame_count: usize = rest.parse().map_err(|_| {
+        err(
+            frames_line,
+            format!("Frames: '{rest}' is not a frame count"),
+        )
+    })?;
+    if frame_count > MAX_FRAMES {
+        return Err(err(
+            frames_line,
+            format!("Frames: {frame_count} exceeds the limit of {MAX_FRAMES} frames"),
+        ));
+    }
+    let (time_line, rest) = header_line(
+        &mut lines,
+        "frame time",
+        "Frame Time: <seconds>",
+        err(frames_line + 1, "missing 'Frame Time:' (truncated file)"),
+    )?;
+    let frame_time_s: f32 = rest
+        .parse()
+        .map_err(|_| err(time_line, format!("Frame Time: '{rest}' is not a number")))?;
+    if !(frame_time_s.is_finite() && frame_time_s > 0.0) {
+        return Err(err(
+            time_line,
+            format!("Frame Time: {rest} must be a positive finite number of seconds"),
+        ));
+    }
+    let frames = frame_rows(lines, frame_count, frames_line, row_len)?;
+
+    let rest = h
+        .offsets
+        .into_iter()
+        .map(|o| Transform {
+            translation: o.unwrap_or(Vec3::ZERO),
+            ..Transform::IDENTITY
+        })
+        .collect();
+    Ok(BvhMotion {
+        skeleton: Skeleton {
+            names: h.names,
+            parents: h.parents,
+            rest,
+        },
+        channels,
+        frame_time_s,
+        frames,
+        end_sites: h.end_sites,
+    })
+}
+
+/// Where the hierarchy reader goes after a token.
+enum Next {
+    /// On at this token index of the line.
+    At(usize),
+    /// `MOTION`: the hierarchy is complete.
+    Motion,
+}
+
+/// The HIERARCHY section as it is read, token by token.
+#[derive(Default)]
+struct Hierarchy {
+    seen_keyword: bool,
+    names: Vec<String>,
+    parents: Vec<Option<usize>>,
+    offsets: Vec<Option<Vec3>>,
+    channels: Vec<Option<Vec<Channel>>>,
+    end_sites: Vec<(usize, Vec3)>,
+    /// The open blocks, innermost last, with the line and header that opened them.
+    stack: Vec<(Block, usize, String)>,
+    pending: Option<Pending>,
+}
+
+/// The index after the run of tokens from `from` that ends at a brace or the line's
+/// end.
+fn run_end(toks: &[&str], from: usize) -> usize {
+    let mut end = from;
+    while end < toks.len() && toks[end] != "{" && toks[end] != "}" {
+        end += 1;
+    }
+    end
+}
+
+impl Hierarchy {
+    /// Reads token `i` of line `no`.
+    fn token(&mut self, no: usize, toks: &[&str], i: usize) -> Result<Next> {
+        let tok = toks[i];
+        if !self.seen_keyword {
+            if !tok.eq_ignore_ascii_case("HIERARCHY") {
+                return Err(err(
+                    no,
+                    format!("expected HIERARCHY at the start of the file, found '{tok}'"),
+                ));
+            }
+            self.seen_keyword = true;
+            return Ok(Next::At(i + 1));
+        }
+        if let Some(p) = self.pending.take() {
+            if tok == "{" {
+                self.stack.push((p.block, p.line, p.what));
+                return Ok(Next::At(i + 1));
+            }
             return Err(err(
-                motion_line + 1,
-                "missing 'Frames:' after MOTION (truncated file)",
+                no,
+                format!(
+                    "expected '{{' after {} (line {}), found '{tok}'",
+                    p.what, p.line
+                ),
             ));
+        }
+        let kw = tok.to_ascii_uppercase();
+        let next = match kw.as_str() {
+            "{" => {
+                return Err(err(
+                    no,
+                    "unbalanced braces: '{' without ROOT/JOINT/End Site",
+                ))
+            }
+            "}" => {
+                match self.stack.pop() {
+                    None => return Err(err(no, "unbalanced braces: '}' without matching '{'")),
+                    Some((Block::EndSite { parent, offset }, _, _)) => {
+                        self.end_sites.push((parent, offset.unwrap_or(Vec3::ZERO)))
+                    }
+                    Some((Block::Joint(_), _, _)) => {}
+                }
+                i + 1
+            }
+            "ROOT" | "JOINT" => self.joint(no, toks, i, kw == "ROOT")?,
+            "END" => self.end_site(no, toks, i)?,
+            "OFFSET" => self.offset(no, toks, i)?,
+            "CHANNELS" => self.channel_list(no, toks, i)?,
+            "MOTION" => {
+                self.motion(no, toks, i)?;
+                return Ok(Next::Motion);
+            }
+            "HIERARCHY" => return Err(err(no, "second HIERARCHY")),
+            _ => return Err(err(no, format!("unexpected '{tok}' in HIERARCHY"))),
         };
+        Ok(Next::At(next))
+    }
+
+    /// `ROOT name` / `JOINT name`: a new joint, waiting for its `{`.
+    fn joint(&mut self, no: usize, toks: &[&str], i: usize, root: bool) -> Result<usize> {
+        let tok = toks[i];
+        let parent = match self.stack.last() {
+            None if root => None,
+            Some((Block::Joint(p), _, _)) if !root => Some(*p),
+            None => return Err(err(no, "JOINT outside any ROOT")),
+            Some((Block::Joint(_), _, _)) => {
+                return Err(err(no, "ROOT inside another joint (unbalanced braces?)"))
+            }
+            Some((Block::EndSite { .. }, _, _)) => {
+                return Err(err(no, format!("{tok} inside an End Site")))
+            }
+        };
+        let end = run_end(toks, i + 1);
+        if end == i + 1 {
+            return Err(err(no, format!("{tok} without a name")));
+        }
+        if self.names.len() >= MAX_JOINTS {
+            return Err(err(no, format!("more than {MAX_JOINTS} joints")));
+        }
+        let name = toks[i + 1..end].join(" ");
+        let idx = self.names.len();
+        self.names.push(name.clone());
+        self.parents.push(parent);
+        self.offsets.push(None);
+        self.channels.push(None);
+        self.pending = Some(Pending {
+            block: Block::Joint(idx),
+            line: no,
+            what: format!("{tok} {name}"),
+        });
+        Ok(end)
+    }
+
+    /// `End Site`, waiting for its `{`.
+    fn end_site(&mut self, no: usize, toks: &[&str], i: usize) -> Result<usize> {
+        if !toks
+            .get(i + 1)
+            .is_some_and(|t| t.eq_ignore_ascii_case("Site"))
+        {
+            return Err(err(no, "expected 'End Site'"));
+        }
+        let parent = match self.stack.last() {
+            Some((Block::Joint(p), _, _)) => *p,
+            _ => return Err(err(no, "End Site outside a joint")),
+        };
+        self.pending = Some(Pending {
+            block: Block::EndSite {
+                parent,
+                offset: None,
+            },
+            line: no,
+            what: "End Site".into(),
+        });
+        Ok(i + 2)
+    }
+
+    /// `OFFSET x y z` of the open joint or End Site.
+    fn offset(&mut self, no: usize, toks: &[&str], i: usize) -> Result<usize> {
+        let mut v = [0.0f32; 3];
+        for (k, c) in v.iter_mut().enumerate() {
+            let t = toks
+                .get(i + 1 + k)
+                .filter(|t| **t != "{" && **t != "}")
+                .ok_or_else(|| err(no, "OFFSET needs three numbers"))?;
+            *c = parse_number(t, no, "OFFSET")?;
+        }
+        if toks.get(i + 4).is_some_and(|t| *t != "{" && *t != "}") {
+            return Err(err(no, "OFFSET has more than three numbers"));
+        }
+        let slot = match self.stack.last_mut() {
+            Some((Block::Joint(j), _, _)) => &mut self.offsets[*j],
+            Some((Block::EndSite { offset, .. }, _, _)) => offset,
+            None => return Err(err(no, "OFFSET outside a joint")),
+        };
+        if slot.is_some() {
+            return Err(err(no, "second OFFSET in one block"));
+        }
+        *slot = Some(Vec3::from(v));
+        Ok(i + 4)
+    }
+
+    /// `CHANNELS n name…` of the open joint.
+    fn channel_list(&mut self, no: usize, toks: &[&str], i: usize) -> Result<usize> {
+        let j = match self.stack.last() {
+            Some((Block::Joint(j), _, _)) => *j,
+            _ => return Err(err(no, "CHANNELS outside a joint")),
+        };
+        let n_tok = toks
+            .get(i + 1)
+            .ok_or_else(|| err(no, "CHANNELS without a count"))?;
+        let n: usize = n_tok
+            .parse()
+            .map_err(|_| err(no, format!("CHANNELS count '{n_tok}' is not a count")))?;
+        let end = run_end(toks, i + 2);
+        let listed = &toks[i + 2..end];
+        if listed.len() != n {
+            return Err(err(
+                no,
+                format!(
+                    "CHANNELS declares {n} channels but lists {} names",
+                    listed.len()
+                ),
+            ));
+        }
+        let parsed = listed
+            .iter()
+            .map(|name| {
+                Channel::parse(name)
+                    .ok_or_else(|| err(no, format!("unknown channel name '{name}'")))
+            })
+            .collect::<Result<Vec<_>>>()?;
+        if self.channels[j].is_some() {
+            return Err(err(
+                no,
+                format!("second CHANNELS for joint '{}'", self.names[j]),
+            ));
+        }
+        self.channels[j] = Some(parsed);
+        Ok(end)
+    }
+
+    /// `MOTION`: every block must be closed and a joint defined.
+    fn motion(&self, no: usize, toks: &[&str], i: usize) -> Result<()> {
+        if let Some(p) = &self.pending {
+            return Err(err(
+                no,
+                format!(
+                    "MOTION while {} (line {}) has no '{{' block",
+                    p.what, p.line
+                ),
+            ));
+        }
+        if let Some((_, open_line, what)) = self.stack.last() {
+            return Err(err(
+                no,
+                format!("MOTION while {what} (line {open_line}) is still open: unbalanced braces"),
+            ));
+        }
+        if self.names.is_empty() {
+            return Err(err(no, "no ROOT joint before MOTION"));
+        }
+        if i + 1 < toks.len() {
+            return Err(err(
+                no,
+                format!("unexpected '{}' after MOTION", toks[i + 1]),
+            ));
+        }
+        Ok(())
+    }
+
+    /// Why a file that ends before `MOTION` (at line `eof`) is incomplete.
+    fn unfinished(&self, eof: usize) -> EngineError {
+        if !self.seen_keyword {
+            return err(eof, "empty file: no HIERARCHY");
+        }
+        if let Some(p) = &self.pending {
+            return err(
+                eof,
+                format!(
+                    "unexpected end of file after {} (line {}): truncated file",
+                    p.what, p.line
+                ),
+            );
+        }
+        if let Some((_, open_line, what)) = self.stack.last() {
+            return err(
+                eof,
+                format!("unexpected end of file: {what} (line {open_line}) is not closed (truncated file or unbalanced braces)"),
+            );
+        }
+        if self.names.is_empty() {
+            return err(eof, "no ROOT joint");
+        }
+        err(eof, "missing MOTION section (truncated file?)")
+    }
+}
+
+/// The next non-empty line, which must be `<label>: <value>` (see [`strip_label`]):
+/// its number and the value. `shape` names the expected form in the error; `missing`
+/// is the error when the file ends first.
+fn header_line<'a>(
+    lines: &mut impl Iterator<Item = (usize, Vec<&'a str>)>,
+    label: &str,
+    shape: &str,
+    missing: EngineError,
+) -> Result<(usize, String)> {
+    for (no, toks) in lines {
         if toks.is_empty() {
             continue;
         }
         let joined = toks.join(" ");
-        let Some(rest) = strip_label(&joined, "frames") else {
-            return Err(err(
-                no,
-                format!("expected 'Frames: <count>', found '{joined}'"),
-            ));
+        return match strip_label(&joined, label) {
+            Some(rest) => Ok((no, rest.to_owned())),
+            None => Err(err(no, format!("expected '{shape}', found '{joined}'"))),
         };
-        let n: usize = rest
-            .parse()
-            .map_err(|_| err(no, format!("Frames: '{rest}' is not a frame count")))?;
-        if n > MAX_FRAMES {
-            return Err(err(
-                no,
-                format!("Frames: {n} exceeds the limit of {MAX_FRAMES} frames"),
-            ));
-        }
-        break (no, n);
-    };
+    }
+    Err(missing)
+}
 
-    // Frame Time: s
-    let frame_time_s = loop {
-        let Some((no, toks)) = lines.next() else {
-            return Err(err(
-                frames_line + 1,
-                "missing 'Frame Time:' (truncated file)",
-            ));
-        };
-        if toks.is_empty() {
-            continue;
-        }
-        let joined = toks.join(" ");
-        let Some(rest) = strip_label(&joined, "frame time") else {
-            return Err(err(
-                no,
-                format!("expected 'Frame Time: <seconds>', found '{joined}'"),
-            ));
-        };
-        let t: f32 = rest
-            .parse()
-            .map_err(|_| err(no, format!("Frame Time: '{rest}' is not a number")))?;
-        if !(t.is_finite() && t > 0.0) {
-            return Err(err(
-                no,
-                format!("Frame Time: {rest} must be a positive finite number of seconds"),
-            ));
-        }
-        break t;
-    };
-
-    // Frame rows.
+/// The `frame_count` rows of `row_len` numbers after the header (`Frames:` at
+/// `frames_line`).
+fn frame_rows<'a>(
+    lines: impl Iterator<Item = (usize, Vec<&'a str>)>,
+    frame_count: usize,
+    frames_line: usize,
+    row_len: usize,
+) -> Result<Vec<Vec<f32>>> {
     let mut frames: Vec<Vec<f32>> = Vec::with_capacity(frame_count.min(1 << 16));
     for (no, toks) in lines {
         if toks.is_empty() {
@@ -664,25 +744,7 @@ pub fn parse_bvh(text: &str) -> Result<BvhMotion> {
             ),
         ));
     }
-
-    let rest = offsets
-        .into_iter()
-        .map(|o| Transform {
-            translation: o.unwrap_or(Vec3::ZERO),
-            ..Transform::IDENTITY
-        })
-        .collect();
-    Ok(BvhMotion {
-        skeleton: Skeleton {
-            names,
-            parents,
-            rest,
-        },
-        channels,
-        frame_time_s,
-        frames,
-        end_sites,
-    })
+    Ok(frames)
 }
 
 /// `"Frames: 12"` with label `"frames"` → `Some("12")` (case-insensitive; the colon may

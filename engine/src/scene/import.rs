@@ -8,6 +8,7 @@ use crate::error::{EngineError, Result};
 use crate::rig::{Clip, Interpolation, Skeleton, Track, TrackValues, Transform};
 use crate::trace::AlbedoTexture;
 use glam::{Mat4, Quat, Vec3};
+use gltf::accessor::{DataType, Dimensions};
 use std::sync::Arc;
 
 /// How a mesh instance follows the skeleton.
@@ -331,7 +332,6 @@ fn check_accessor(
 
 /// Imports a GLB or self-contained glTF from memory.
 pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
-    use gltf::accessor::{DataType, Dimensions};
     precheck(bytes)?;
     let (doc, buffers, images) =
         gltf::import_slice(bytes).map_err(|e| import_err(format!("glTF: {e}")))?;
@@ -339,8 +339,52 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
         .default_scene()
         .or_else(|| doc.scenes().next())
         .ok_or_else(|| import_err("the file has no scene"))?;
+    let (skeleton, joint_of_node) = read_skeleton(&doc, &scene)?;
+    let (inverse_bind, mut skin_joints) =
+        read_skins(&doc, &buffers, &joint_of_node, skeleton.len())?;
+    let mut meshes = Vec::new();
+    for node in doc.nodes() {
+        let Some(mesh) = node.mesh() else { continue };
+        let j = joint_of_node[node.index()];
+        if j == usize::MAX {
+            continue; // not part of the scene
+        }
+        let skin_map: Option<Vec<usize>> = node
+            .skin()
+            .map(|s| s.joints().map(|n| joint_of_node[n.index()]).collect());
+        let extras_part = extras_json(mesh.extras())
+            .get("part")
+            .and_then(|p| p.as_str())
+            .map(str::to_owned);
+        for prim in mesh.primitives() {
+            let mut m = read_primitive(&mesh, &prim, &buffers, &images, skin_map.as_deref(), j)?;
+            m.node_name = skeleton.names[j].clone();
+            m.extras_part = extras_part.clone();
+            meshes.push(m);
+        }
+    }
+    let clips = doc
+        .animations()
+        .enumerate()
+        .map(|(ai, anim)| read_clip(ai, &anim, &buffers, &joint_of_node))
+        .collect::<Result<Vec<_>>>()?;
+    let lights = read_lights(&doc, &skeleton, &joint_of_node);
+    skin_joints.sort_unstable();
+    skin_joints.dedup();
+    Ok(ImportedAsset {
+        skeleton,
+        inverse_bind,
+        skin_joints,
+        meshes,
+        clips,
+        lights,
+        scene_extras: extras_json(scene.extras()),
+    })
+}
 
-    // Skeleton: every node reachable from the scene roots, parents first.
+/// Every node reachable from the scene roots as a joint, parents first; per glTF node
+/// its joint (`usize::MAX` for a node outside the scene).
+fn read_skeleton(doc: &gltf::Document, scene: &gltf::Scene) -> Result<(Skeleton, Vec<usize>)> {
     let node_count = doc.nodes().count();
     let mut joint_of_node = vec![usize::MAX; node_count];
     let mut skeleton = Skeleton::default();
@@ -383,8 +427,18 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
         children.reverse();
         stack.extend(children);
     }
+    Ok((skeleton, joint_of_node))
+}
 
-    let mut inverse_bind = vec![Mat4::IDENTITY; skeleton.len()];
+/// Per joint its inverse bind matrix (identity for joints no skin uses), and every
+/// joint some skin uses.
+fn read_skins(
+    doc: &gltf::Document,
+    buffers: &[gltf::buffer::Data],
+    joint_of_node: &[usize],
+    joints: usize,
+) -> Result<(Vec<Mat4>, Vec<usize>)> {
+    let mut inverse_bind = vec![Mat4::IDENTITY; joints];
     let mut skin_joints = Vec::new();
     for skin in doc.skins() {
         if let Some(acc) = skin.inverse_bind_matrices() {
@@ -421,303 +475,331 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
             skin_joints.push(j);
         }
     }
+    Ok((inverse_bind, skin_joints))
+}
 
-    let mut meshes = Vec::new();
-    for node in doc.nodes() {
-        let Some(mesh) = node.mesh() else { continue };
-        let j = joint_of_node[node.index()];
-        if j == usize::MAX {
-            continue; // not part of the scene
-        }
-        let skin_joints: Option<Vec<usize>> = node
-            .skin()
-            .map(|s| s.joints().map(|n| joint_of_node[n.index()]).collect());
-        let extras = extras_json(mesh.extras());
-        let extras_part = extras
-            .get("part")
-            .and_then(|p| p.as_str())
-            .map(str::to_owned);
-        for prim in mesh.primitives() {
-            if prim.mode() != gltf::mesh::Mode::Triangles {
-                return Err(import_err(format!(
-                    "mesh '{}': primitive mode {:?} is not supported (triangles only)",
-                    mesh.name().unwrap_or("?"),
-                    prim.mode()
-                )));
-            }
-            // Accessor layout and bounds before any `gltf` reader touches them.
-            let mesh_label = mesh.name().unwrap_or("?");
-            let material = prim.material();
-            let uv_set = material.pbr_metallic_roughness().base_color_texture();
-            let uv_set = uv_set.map(|info| info.tex_coord());
-            let attributes = [
-                (
-                    gltf::Semantic::Positions,
-                    Dimensions::Vec3,
-                    &[DataType::F32][..],
-                ),
-                (
-                    gltf::Semantic::Joints(0),
-                    Dimensions::Vec4,
-                    &[DataType::U8, DataType::U16],
-                ),
-                (
-                    gltf::Semantic::Weights(0),
-                    Dimensions::Vec4,
-                    &[DataType::U8, DataType::U16, DataType::F32],
-                ),
-            ];
-            let uv = uv_set.map(|set| {
-                let types = &[DataType::U8, DataType::U16, DataType::F32][..];
-                (gltf::Semantic::TexCoords(set), Dimensions::Vec2, types)
-            });
-            for (semantic, dims, types) in attributes.into_iter().chain(uv) {
-                if let Some(acc) = prim.get(&semantic) {
-                    let what = format!("{} of mesh '{mesh_label}'", semantic.to_string());
-                    check_accessor(&acc, &what, dims, types)?;
-                }
-            }
-            if let Some(acc) = prim.indices() {
-                let what = format!("indices of mesh '{mesh_label}'");
-                let types = [DataType::U8, DataType::U16, DataType::U32];
-                check_accessor(&acc, &what, Dimensions::Scalar, &types)?;
-            }
-            let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
-            let positions: Vec<Vec3> = reader
-                .read_positions()
-                .ok_or_else(|| {
-                    import_err(format!(
-                        "mesh '{}' has no POSITION",
-                        mesh.name().unwrap_or("?")
-                    ))
-                })?
-                .map(Vec3::from)
-                .collect();
-            if positions.iter().any(|p| !p.is_finite()) {
-                return Err(import_err(format!(
-                    "mesh '{}' has non-finite positions",
-                    mesh.name().unwrap_or("?")
-                )));
-            }
-            let flat: Vec<u32> = match reader.read_indices() {
-                Some(ix) => ix.into_u32().collect(),
-                None => (0..positions.len() as u32).collect(),
-            };
-            if !flat.len().is_multiple_of(3) {
-                return Err(import_err(format!(
-                    "mesh '{}': index count {} is not a multiple of 3",
-                    mesh.name().unwrap_or("?"),
-                    flat.len()
-                )));
-            }
-            if let Some(bad) = flat.iter().find(|&&i| i as usize >= positions.len()) {
-                return Err(import_err(format!(
-                    "mesh '{}': index {bad} out of range (vertex count {})",
-                    mesh.name().unwrap_or("?"),
-                    positions.len()
-                )));
-            }
-            let triangles: Vec<[u32; 3]> =
-                flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
-            let base = material.pbr_metallic_roughness().base_color_factor();
-            let albedo = rec709_luminance([base[0], base[1], base[2]]);
-            let texture = match material.pbr_metallic_roughness().base_color_texture() {
-                Some(info) => {
-                    let uvs: Option<Vec<[f32; 2]>> = reader
-                        .read_tex_coords(info.tex_coord())
-                        .map(|t| t.into_f32().collect());
-                    match uvs {
-                        Some(uvs) if uvs.len() == positions.len() => {
-                            let image =
-                                images.get(info.texture().source().index()).ok_or_else(|| {
-                                    import_err(format!(
-                                        "mesh '{}': base colour texture image {} is missing",
-                                        mesh.name().unwrap_or("?"),
-                                        info.texture().source().index()
-                                    ))
-                                })?;
-                            Some(MeshTexture {
-                                uvs,
-                                albedo: Arc::new(albedo_texture(
-                                    image,
-                                    [base[0], base[1], base[2]],
-                                )?),
-                            })
-                        }
-                        // A texture without matching UVs cannot be sampled: the factor alone stands.
-                        _ => None,
-                    }
-                }
-                None => None,
-            };
-            let binding = match (&skin_joints, reader.read_joints(0), reader.read_weights(0)) {
-                (Some(map), Some(js), Some(ws)) => {
-                    let raw: Vec<[u16; 4]> = js.into_u16().collect();
-                    let weights: Vec<[f32; 4]> = ws.into_f32().collect();
-                    if raw.len() != positions.len() || weights.len() != positions.len() {
-                        return Err(import_err(format!(
-                            "mesh '{}': JOINTS_0/WEIGHTS_0 count differs from POSITION",
-                            mesh.name().unwrap_or("?")
-                        )));
-                    }
-                    let mut joints = Vec::with_capacity(raw.len());
-                    let mut norm = Vec::with_capacity(raw.len());
-                    for (js, ws) in raw.iter().zip(&weights) {
-                        let mut out = [0u16; 4];
-                        for k in 0..4 {
-                            let slot = js[k] as usize;
-                            if ws[k] != 0.0 {
-                                let jj = *map.get(slot).ok_or_else(|| {
-                                    import_err(format!(
-                                        "mesh '{}': joint slot {slot} out of range (skin has {})",
-                                        mesh.name().unwrap_or("?"),
-                                        map.len()
-                                    ))
-                                })?;
-                                out[k] = jj as u16;
-                            }
-                        }
-                        let sum: f32 = ws.iter().sum();
-                        if !sum.is_finite() || sum <= 0.0 || ws.iter().any(|w| *w < 0.0) {
-                            return Err(import_err(format!(
-                                "mesh '{}': invalid skin weights {ws:?}",
-                                mesh.name().unwrap_or("?")
-                            )));
-                        }
-                        joints.push(out);
-                        norm.push(ws.map(|w| w / sum));
-                    }
-                    Binding::Skinned {
-                        joints,
-                        weights: norm,
-                    }
-                }
-                _ => Binding::Rigid { joint: j },
-            };
-            meshes.push(MeshInstance {
-                mesh_name: mesh
-                    .name()
-                    .map_or_else(|| format!("mesh_{}", mesh.index()), str::to_owned),
-                node_name: skeleton.names[j].clone(),
-                extras_part: extras_part.clone(),
-                material_name: material.name().unwrap_or("").to_owned(),
-                positions,
-                triangles,
-                albedo,
-                texture,
-                binding,
-            });
+/// Checks a primitive's accessor layouts and bounds before any `gltf` reader touches
+/// them.
+fn check_primitive_accessors(prim: &gltf::Primitive, mesh_label: &str) -> Result<()> {
+    let uv_set = prim
+        .material()
+        .pbr_metallic_roughness()
+        .base_color_texture()
+        .map(|info| info.tex_coord());
+    let attributes = [
+        (
+            gltf::Semantic::Positions,
+            Dimensions::Vec3,
+            &[DataType::F32][..],
+        ),
+        (
+            gltf::Semantic::Joints(0),
+            Dimensions::Vec4,
+            &[DataType::U8, DataType::U16],
+        ),
+        (
+            gltf::Semantic::Weights(0),
+            Dimensions::Vec4,
+            &[DataType::U8, DataType::U16, DataType::F32],
+        ),
+    ];
+    let uv = uv_set.map(|set| {
+        let types = &[DataType::U8, DataType::U16, DataType::F32][..];
+        (gltf::Semantic::TexCoords(set), Dimensions::Vec2, types)
+    });
+    for (semantic, dims, types) in attributes.into_iter().chain(uv) {
+        if let Some(acc) = prim.get(&semantic) {
+            let what = format!("{} of mesh '{mesh_label}'", semantic.to_string());
+            check_accessor(&acc, &what, dims, types)?;
         }
     }
+    if let Some(acc) = prim.indices() {
+        let what = format!("indices of mesh '{mesh_label}'");
+        let types = [DataType::U8, DataType::U16, DataType::U32];
+        check_accessor(&acc, &what, Dimensions::Scalar, &types)?;
+    }
+    Ok(())
+}
 
-    let mut clips = Vec::new();
-    for (ai, anim) in doc.animations().enumerate() {
-        let mut tracks = Vec::new();
-        let mut duration = 0.0f32;
-        for (ci, ch) in anim.channels().enumerate() {
-            let j = joint_of_node[ch.target().node().index()];
-            if j == usize::MAX {
-                continue;
-            }
-            use gltf::animation::Property;
-            let property = ch.target().property();
-            let (dims, types): (_, &[DataType]) = match property {
-                Property::Translation | Property::Scale => (Dimensions::Vec3, &[DataType::F32]),
-                Property::Rotation => (
-                    Dimensions::Vec4,
-                    &[
-                        DataType::F32,
-                        DataType::I8,
-                        DataType::U8,
-                        DataType::I16,
-                        DataType::U16,
-                    ],
-                ),
-                Property::MorphTargetWeights => continue, // morph weights move no geometry we trace
-            };
-            let what = format!("input of animation {ai} channel {ci}");
-            check_accessor(
-                &ch.sampler().input(),
-                &what,
-                Dimensions::Scalar,
-                &[DataType::F32],
-            )?;
-            let what = format!("{property:?} output of animation {ai} channel {ci}");
-            check_accessor(&ch.sampler().output(), &what, dims, types)?;
-            let interpolation = match ch.sampler().interpolation() {
-                gltf::animation::Interpolation::Step => Interpolation::Step,
-                _ => Interpolation::Linear,
-            };
-            let reader = ch.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
-            let times: Vec<f32> = reader
-                .read_inputs()
-                .ok_or_else(|| import_err(format!("animation {ai}: channel without input")))?
-                .collect();
-            if times.is_empty()
-                || times.iter().any(|t| !t.is_finite())
-                || times.windows(2).any(|w| w[1] < w[0])
-            {
-                return Err(import_err(format!(
-                    "animation {ai}: key times must be finite and increasing"
-                )));
-            }
-            use gltf::animation::util::ReadOutputs;
-            let values = match reader.read_outputs() {
-                Some(ReadOutputs::Translations(v)) => {
-                    TrackValues::Translation(v.map(Vec3::from).collect())
-                }
-                Some(ReadOutputs::Scales(v)) => TrackValues::Scale(v.map(Vec3::from).collect()),
-                Some(ReadOutputs::Rotations(v)) => TrackValues::Rotation(
-                    v.into_f32()
-                        .map(|q| Quat::from_array(q).normalize())
-                        .collect(),
-                ),
-                _ => continue, // morph weights do not move geometry we trace
-            };
-            let n = match &values {
-                TrackValues::Translation(v) | TrackValues::Scale(v) => v.len(),
-                TrackValues::Rotation(v) => v.len(),
-            };
-            let finite = match &values {
-                TrackValues::Translation(v) | TrackValues::Scale(v) => {
-                    v.iter().all(|x| x.is_finite())
-                }
-                // A zero-length key quaternion normalised to NaN above.
-                TrackValues::Rotation(v) => v.iter().all(|q| q.is_finite()),
-            };
-            if !finite {
-                return Err(import_err(format!(
-                    "animation {ai} channel {ci}: {property:?} values must be finite (rotations non-zero)"
-                )));
-            }
-            if n != times.len() {
-                return Err(import_err(format!(
-                    "animation {ai}: {} keys but {} values (cubic-spline tracks are not supported yet)",
-                    times.len(),
-                    n
-                )));
-            }
-            duration = duration.max(*times.last().unwrap());
-            tracks.push(Track {
-                joint: j,
-                times,
-                values,
-                interpolation,
-            });
+/// One triangle primitive of `mesh`, instanced by joint `j` (skinned through
+/// `skin_map`, the node's skin slots as joints, when it has one). `node_name` and
+/// `extras_part` are left for the caller.
+fn read_primitive(
+    mesh: &gltf::Mesh,
+    prim: &gltf::Primitive,
+    buffers: &[gltf::buffer::Data],
+    images: &[gltf::image::Data],
+    skin_map: Option<&[usize]>,
+    j: usize,
+) -> Result<MeshInstance> {
+    let label = mesh.name().unwrap_or("?");
+    if prim.mode() != gltf::mesh::Mode::Triangles {
+        return Err(import_err(format!(
+            "mesh '{label}': primitive mode {:?} is not supported (triangles only)",
+            prim.mode()
+        )));
+    }
+    check_primitive_accessors(prim, label)?;
+    let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+    let positions: Vec<Vec3> = reader
+        .read_positions()
+        .ok_or_else(|| import_err(format!("mesh '{label}' has no POSITION")))?
+        .map(Vec3::from)
+        .collect();
+    if positions.iter().any(|p| !p.is_finite()) {
+        return Err(import_err(format!(
+            "mesh '{label}' has non-finite positions"
+        )));
+    }
+    let flat: Vec<u32> = match reader.read_indices() {
+        Some(ix) => ix.into_u32().collect(),
+        None => (0..positions.len() as u32).collect(),
+    };
+    if !flat.len().is_multiple_of(3) {
+        return Err(import_err(format!(
+            "mesh '{label}': index count {} is not a multiple of 3",
+            flat.len()
+        )));
+    }
+    if let Some(bad) = flat.iter().find(|&&i| i as usize >= positions.len()) {
+        return Err(import_err(format!(
+            "mesh '{label}': index {bad} out of range (vertex count {})",
+            positions.len()
+        )));
+    }
+    let triangles: Vec<[u32; 3]> = flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+    let material = prim.material();
+    let base = material.pbr_metallic_roughness().base_color_factor();
+    let texture = base_colour_texture(prim, buffers, images, positions.len(), label)?;
+    let binding = match (skin_map, reader.read_joints(0), reader.read_weights(0)) {
+        (Some(map), Some(js), Some(ws)) => {
+            let raw: Vec<[u16; 4]> = js.into_u16().collect();
+            let weights: Vec<[f32; 4]> = ws.into_f32().collect();
+            skin_binding(&raw, &weights, map, positions.len(), label)?
         }
-        let name = anim
+        _ => Binding::Rigid { joint: j },
+    };
+    Ok(MeshInstance {
+        mesh_name: mesh
             .name()
-            .map_or_else(|| format!("animation_{ai}"), str::to_owned);
-        clips.push(Clip {
-            name,
-            duration,
-            tracks,
-        });
-    }
+            .map_or_else(|| format!("mesh_{}", mesh.index()), str::to_owned),
+        node_name: String::new(),
+        extras_part: None,
+        material_name: material.name().unwrap_or("").to_owned(),
+        positions,
+        triangles,
+        albedo: rec709_luminance([base[0], base[1], base[2]]),
+        texture,
+        binding,
+    })
+}
 
-    // Lights at their rest world placement.
+/// The primitive's base colour texture with one UV per vertex; `None` without one, or
+/// when its UVs do not match the vertices (the factor alone then stands).
+fn base_colour_texture(
+    prim: &gltf::Primitive,
+    buffers: &[gltf::buffer::Data],
+    images: &[gltf::image::Data],
+    vertices: usize,
+    label: &str,
+) -> Result<Option<MeshTexture>> {
+    let pbr = prim.material().pbr_metallic_roughness();
+    let Some(info) = pbr.base_color_texture() else {
+        return Ok(None);
+    };
+    let reader = prim.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+    let uvs: Option<Vec<[f32; 2]>> = reader
+        .read_tex_coords(info.tex_coord())
+        .map(|t| t.into_f32().collect());
+    let Some(uvs) = uvs.filter(|uvs| uvs.len() == vertices) else {
+        return Ok(None);
+    };
+    let source = info.texture().source().index();
+    let image = images.get(source).ok_or_else(|| {
+        import_err(format!(
+            "mesh '{label}': base colour texture image {source} is missing"
+        ))
+    })?;
+    let base = pbr.base_color_factor();
+    Ok(Some(MeshTexture {
+        uvs,
+        albedo: Arc::new(albedo_texture(image, [base[0], base[1], base[2]])?),
+    }))
+}
+
+/// Skin influences with skin slots mapped to joints (`map`) and weights normalised to
+/// sum 1; one per vertex.
+fn skin_binding(
+    raw: &[[u16; 4]],
+    weights: &[[f32; 4]],
+    map: &[usize],
+    vertices: usize,
+    label: &str,
+) -> Result<Binding> {
+    if raw.len() != vertices || weights.len() != vertices {
+        return Err(import_err(format!(
+            "mesh '{label}': JOINTS_0/WEIGHTS_0 count differs from POSITION"
+        )));
+    }
+    let mut joints = Vec::with_capacity(raw.len());
+    let mut norm = Vec::with_capacity(raw.len());
+    for (js, ws) in raw.iter().zip(weights) {
+        let mut out = [0u16; 4];
+        for k in 0..4 {
+            let slot = js[k] as usize;
+            if ws[k] != 0.0 {
+                let jj = *map.get(slot).ok_or_else(|| {
+                    import_err(format!(
+                        "mesh '{label}': joint slot {slot} out of range (skin has {})",
+                        map.len()
+                    ))
+                })?;
+                out[k] = jj as u16;
+            }
+        }
+        let sum: f32 = ws.iter().sum();
+        if !sum.is_finite() || sum <= 0.0 || ws.iter().any(|w| *w < 0.0) {
+            return Err(import_err(format!(
+                "mesh '{label}': invalid skin weights {ws:?}"
+            )));
+        }
+        joints.push(out);
+        norm.push(ws.map(|w| w / sum));
+    }
+    Ok(Binding::Skinned {
+        joints,
+        weights: norm,
+    })
+}
+
+/// Animation `ai` as a clip of the joints it moves (channels on nodes outside the
+/// scene and morph-weight channels are skipped).
+fn read_clip(
+    ai: usize,
+    anim: &gltf::Animation,
+    buffers: &[gltf::buffer::Data],
+    joint_of_node: &[usize],
+) -> Result<Clip> {
+    let mut tracks = Vec::new();
+    let mut duration = 0.0f32;
+    for (ci, ch) in anim.channels().enumerate() {
+        let j = joint_of_node[ch.target().node().index()];
+        if j == usize::MAX {
+            continue;
+        }
+        if let Some(track) = read_track(ai, ci, &ch, buffers, j)? {
+            duration = duration.max(*track.times.last().unwrap());
+            tracks.push(track);
+        }
+    }
+    let name = anim
+        .name()
+        .map_or_else(|| format!("animation_{ai}"), str::to_owned);
+    Ok(Clip {
+        name,
+        duration,
+        tracks,
+    })
+}
+
+/// Channel `ci` of animation `ai` as a track of joint `j`; `None` for morph weights
+/// (they move no geometry we trace).
+fn read_track(
+    ai: usize,
+    ci: usize,
+    ch: &gltf::animation::Channel,
+    buffers: &[gltf::buffer::Data],
+    j: usize,
+) -> Result<Option<Track>> {
+    use gltf::animation::util::ReadOutputs;
+    use gltf::animation::Property;
+    let property = ch.target().property();
+    let (dims, types): (_, &[DataType]) = match property {
+        Property::Translation | Property::Scale => (Dimensions::Vec3, &[DataType::F32]),
+        Property::Rotation => (
+            Dimensions::Vec4,
+            &[
+                DataType::F32,
+                DataType::I8,
+                DataType::U8,
+                DataType::I16,
+                DataType::U16,
+            ],
+        ),
+        Property::MorphTargetWeights => return Ok(None),
+    };
+    let what = format!("input of animation {ai} channel {ci}");
+    check_accessor(
+        &ch.sampler().input(),
+        &what,
+        Dimensions::Scalar,
+        &[DataType::F32],
+    )?;
+    let what = format!("{property:?} output of animation {ai} channel {ci}");
+    check_accessor(&ch.sampler().output(), &what, dims, types)?;
+    let interpolation = match ch.sampler().interpolation() {
+        gltf::animation::Interpolation::Step => Interpolation::Step,
+        _ => Interpolation::Linear,
+    };
+    let reader = ch.reader(|b| buffers.get(b.index()).map(|d| &d.0[..]));
+    let times: Vec<f32> = reader
+        .read_inputs()
+        .ok_or_else(|| import_err(format!("animation {ai}: channel without input")))?
+        .collect();
+    if times.is_empty()
+        || times.iter().any(|t| !t.is_finite())
+        || times.windows(2).any(|w| w[1] < w[0])
+    {
+        return Err(import_err(format!(
+            "animation {ai}: key times must be finite and increasing"
+        )));
+    }
+    let values = match reader.read_outputs() {
+        Some(ReadOutputs::Translations(v)) => TrackValues::Translation(v.map(Vec3::from).collect()),
+        Some(ReadOutputs::Scales(v)) => TrackValues::Scale(v.map(Vec3::from).collect()),
+        Some(ReadOutputs::Rotations(v)) => TrackValues::Rotation(
+            v.into_f32()
+                .map(|q| Quat::from_array(q).normalize())
+                .collect(),
+        ),
+        _ => return Ok(None),
+    };
+    let (n, finite) = match &values {
+        TrackValues::Translation(v) | TrackValues::Scale(v) => {
+            (v.len(), v.iter().all(|x| x.is_finite()))
+        }
+        // A zero-length key quaternion normalised to NaN above.
+        TrackValues::Rotation(v) => (v.len(), v.iter().all(|q| q.is_finite())),
+    };
+    if !finite {
+        return Err(import_err(format!(
+            "animation {ai} channel {ci}: {property:?} values must be finite (rotations non-zero)"
+        )));
+    }
+    if n != times.len() {
+        return Err(import_err(format!(
+            "animation {ai}: {} keys but {} values (cubic-spline tracks are not supported yet)",
+            times.len(),
+            n
+        )));
+    }
+    Ok(Some(Track {
+        joint: j,
+        times,
+        values,
+        interpolation,
+    }))
+}
+
+/// The punctual lights of nodes in the scene, at their rest world placement.
+fn read_lights(
+    doc: &gltf::Document,
+    skeleton: &Skeleton,
+    joint_of_node: &[usize],
+) -> Vec<LightDef> {
+    use gltf::khr_lights_punctual::Kind;
     let mut model = vec![Mat4::IDENTITY; skeleton.len()];
-    crate::rig::local_to_model(&skeleton, Mat4::IDENTITY, &skeleton.rest, 0, &mut model);
+    crate::rig::local_to_model(skeleton, Mat4::IDENTITY, &skeleton.rest, 0, &mut model);
     let mut lights = Vec::new();
     for node in doc.nodes() {
         let Some(light) = node.light() else { continue };
@@ -725,7 +807,6 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
         if j == usize::MAX {
             continue;
         }
-        use gltf::khr_lights_punctual::Kind;
         let kind = match light.kind() {
             Kind::Point => LightKind::Point,
             Kind::Directional => LightKind::Directional,
@@ -749,16 +830,5 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
             direction: model[j].transform_vector3(Vec3::NEG_Z).normalize_or_zero(),
         });
     }
-
-    skin_joints.sort_unstable();
-    skin_joints.dedup();
-    Ok(ImportedAsset {
-        skeleton,
-        inverse_bind,
-        skin_joints,
-        meshes,
-        clips,
-        lights,
-        scene_extras: extras_json(scene.extras()),
-    })
+    lights
 }
