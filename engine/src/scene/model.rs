@@ -247,12 +247,17 @@ impl Scene {
     }
 
     pub fn character_triangle_count(&self) -> usize {
-        self.character.triangle_count()
-            + self
-                .props
-                .iter()
-                .map(|p| p.model.triangles.len())
-                .sum::<usize>()
+        self.character_parts_for_posing().triangle_count()
+    }
+
+    fn character_parts_for_posing(&self) -> pose::CharacterParts<'_> {
+        pose::CharacterParts {
+            character: &self.character,
+            root: self.character_root,
+            triangle_part: &self.triangle_part,
+            props: &self.props,
+            prop_part: &self.prop_part,
+        }
     }
 
     /// The character BVH strategy `update` names for this scene.
@@ -271,17 +276,7 @@ impl Scene {
         locals: &[Transform],
         bvh: CharacterBvh<'_>,
     ) -> (PosedCharacter, PoseTimes) {
-        pose::pose_character(
-            &pose::CharacterParts {
-                character: &self.character,
-                root: self.character_root,
-                triangle_part: &self.triangle_part,
-                props: &self.props,
-                prop_part: &self.prop_part,
-            },
-            locals,
-            bvh,
-        )
+        pose::pose_character(&self.character_parts_for_posing(), locals, bvh)
     }
 
     /// Part ids of the character's mesh triangles (mesh after mesh) and of each prop.

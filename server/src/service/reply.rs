@@ -334,3 +334,22 @@ pub fn diagnostics(d: &viswarp_engine::control::Diagnostics, iterations: u32) ->
         error_norm: d.error_norm,
     }
 }
+
+impl super::parse::ResolvedFeature {
+    /// This feature's reply value.
+    pub fn value(
+        &self,
+        value: f64,
+        perceived_pixels: u64,
+        unoccluded_pixels: u64,
+    ) -> pb::FeatureValue {
+        pb::FeatureValue {
+            name: self.name.clone(),
+            kind: self.kind,
+            parts: self.parts.clone(),
+            value,
+            perceived_pixels,
+            unoccluded_pixels,
+        }
+    }
+}

@@ -39,16 +39,9 @@ pub(super) async fn estimate_features(
     .await??;
     metrics::record_evaluations(1);
     let values = features
-        .into_iter()
+        .iter()
         .zip(&eval.values)
-        .map(|(f, v)| pb::FeatureValue {
-            name: f.name,
-            kind: f.kind,
-            parts: f.parts,
-            value: v.value,
-            perceived_pixels: v.perceived_pixels,
-            unoccluded_pixels: v.unoccluded_pixels,
-        })
+        .map(|(f, v)| f.value(v.value, v.perceived_pixels, v.unoccluded_pixels))
         .collect();
     Ok(Response::new(pb::EstimateFeaturesResponse {
         values,

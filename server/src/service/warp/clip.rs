@@ -5,7 +5,7 @@
 //! The request is parsed and checked here ([`clip_plan`]); the frames are played by the
 //! engine's offline loop ([`viswarp_engine::offline`]).
 use super::super::metrics;
-use super::super::parse::{self, ResolvedFeature};
+use super::super::parse;
 use super::super::reply;
 use super::super::run_blocking;
 use super::super::state::State;
@@ -282,17 +282,6 @@ fn clip_plan(state: &State, req: &pb::WarpClipRequest) -> Result<ClipPlan> {
     })
 }
 
-fn feature_value(rf: &ResolvedFeature, v: f64, px: u64, unoccluded: u64) -> pb::FeatureValue {
-    pb::FeatureValue {
-        name: rf.name.clone(),
-        kind: rf.kind,
-        parts: rf.parts.clone(),
-        value: v,
-        perceived_pixels: px,
-        unoccluded_pixels: unoccluded,
-    }
-}
-
 /// Warps every frame of the clip with a private session (blocking: CPU work) and
 /// exports the warped motion. `warped` features are measured on the exported pose θ
 /// (one extra evaluation per frame), `unwarped` on m(t).
@@ -337,7 +326,7 @@ fn run_clip(plan: ClipPlan) -> Result<pb::WarpClipResponse> {
                     .enumerate()
                     .map(|(k, &v)| {
                         let px = r.unwarped_pixels.as_ref().map_or(0, |p| p[k]);
-                        feature_value(&features[k], v, px, 0)
+                        features[k].value(v, px, 0)
                     })
                     .collect()
             }),
@@ -345,14 +334,7 @@ fn run_clip(plan: ClipPlan) -> Result<pb::WarpClipResponse> {
                 .values
                 .iter()
                 .enumerate()
-                .map(|(k, v)| {
-                    feature_value(
-                        &features[k],
-                        v.value,
-                        v.perceived_pixels,
-                        v.unoccluded_pixels,
-                    )
-                })
+                .map(|(k, v)| features[k].value(v.value, v.perceived_pixels, v.unoccluded_pixels))
                 .collect(),
             targets: r.s_star.clone(),
             omega: r.omega.clone(),

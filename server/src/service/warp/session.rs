@@ -182,17 +182,7 @@ fn frame(slot: &SessionSlot, f: &pb::WarpFrame) -> Result<pb::WarpFrameResult> {
     }
     joints.sort_unstable();
     joints.dedup();
-    let value = |k: usize, v: f64, px: u64| {
-        let rf = &st.features[k];
-        pb::FeatureValue {
-            name: rf.name.clone(),
-            kind: rf.kind,
-            parts: rf.parts.clone(),
-            value: v,
-            perceived_pixels: px,
-            unoccluded_pixels: 0,
-        }
-    };
+    let value = |k: usize, v: f64, px: u64| st.features[k].value(v, px, 0);
     let d = &r.diagnostics;
     Ok(pb::WarpFrameResult {
         frame_index: f.frame_index,
