@@ -52,6 +52,9 @@ pub struct ConnectOptions {
     pub keep_alive_while_idle: bool,
     /// Retries of unary calls, of opening sessions and of the initial connect.
     pub retry: RetryPolicy,
+    /// A bearer token sent as `authorization: Bearer TOKEN` on every call (servers
+    /// started with `--auth-token-file` require one).
+    pub token: Option<String>,
 }
 
 impl Default for ConnectOptions {
@@ -64,16 +67,34 @@ impl Default for ConnectOptions {
             keep_alive_timeout: Duration::from_secs(5),
             keep_alive_while_idle: true,
             retry: RetryPolicy::default(),
+            token: None,
         }
     }
 }
 
 /// A connection to a viswarp server.
-#[derive(Clone, Debug)]
+#[derive(Clone)]
 pub struct Client {
     channel: Channel,
     timeout: Duration,
     retry: RetryPolicy,
+    authorization: Option<tonic::metadata::AsciiMetadataValue>,
+}
+
+impl std::fmt::Debug for Client {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Client")
+            .field("timeout", &self.timeout)
+            .field("retry", &self.retry)
+            .field("token", &self.authorization.as_ref().map(|_| "…"))
+            .finish()
+    }
+}
+
+fn bearer(token: &str) -> Result<tonic::metadata::AsciiMetadataValue> {
+    format!("Bearer {token}")
+        .parse()
+        .map_err(|_| ClientError::InvalidToken)
 }
 
 /// `http://` prepended to a bare `host:port`.
@@ -117,6 +138,7 @@ impl Client {
             channel,
             timeout: options.request_timeout.min(options.max_rpc_timeout),
             retry: options.retry,
+            authorization: options.token.as_deref().map(bearer).transpose()?,
         })
     }
 
@@ -126,7 +148,14 @@ impl Client {
             channel,
             timeout: DEFAULT_REQUEST_TIMEOUT,
             retry: RetryPolicy::default(),
+            authorization: None,
         }
+    }
+
+    /// Returns the client sending `token` as `authorization: Bearer TOKEN` on every call.
+    pub fn with_token(mut self, token: &str) -> Result<Client> {
+        self.authorization = Some(bearer(token)?);
+        Ok(self)
     }
 
     /// Returns the client with another per-request deadline (capped by the
@@ -182,10 +211,20 @@ impl Client {
         HealthClient::new(self.channel())
     }
 
-    /// Wraps a message into a request carrying the deadline as `grpc-timeout`.
+    /// Wraps a message into a request carrying the deadline as `grpc-timeout` (and the
+    /// bearer token, when the client has one).
     pub fn request<T>(&self, msg: T) -> Request<T> {
-        let mut r = Request::new(msg);
+        let mut r = self.request_without_deadline(msg);
         r.set_timeout(self.timeout);
+        r
+    }
+
+    /// A request with the bearer token but no deadline (for long-lived streams).
+    pub fn request_without_deadline<T>(&self, msg: T) -> Request<T> {
+        let mut r = Request::new(msg);
+        if let Some(a) = &self.authorization {
+            r.metadata_mut().insert("authorization", a.clone());
+        }
         r
     }
 

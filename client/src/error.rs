@@ -12,6 +12,9 @@ pub enum ClientError {
         /// The parse error.
         source: tonic::transport::Error,
     },
+    /// The bearer token holds characters an HTTP header cannot carry.
+    #[error("the bearer token must be printable ASCII")]
+    InvalidToken,
     /// Connecting failed (refused, unreachable, connect timeout).
     #[error("cannot connect: {0}")]
     Transport(#[from] tonic::transport::Error),

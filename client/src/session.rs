@@ -28,7 +28,7 @@ use std::time::Duration;
 
 use tokio::sync::mpsc;
 use tokio_stream::wrappers::ReceiverStream;
-use tonic::{Request, Streaming};
+use tonic::Streaming;
 
 use crate::connection::Client;
 use crate::error::{ClientError, Result};
@@ -112,7 +112,7 @@ async fn open_once(
     let open = async move {
         // No grpc-timeout: it would bound the whole stream.
         let mut stream = warp
-            .warp_session(Request::new(ReceiverStream::new(rx)))
+            .warp_session(client.request_without_deadline(ReceiverStream::new(rx)))
             .await?
             .into_inner();
         let first = stream.message().await?;

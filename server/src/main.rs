@@ -5,8 +5,12 @@
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
 use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
 use std::time::Duration;
 use tracing_subscriber::EnvFilter;
+use viswarp_server::service::auth::TokenTable;
+use viswarp_server::service::quotas::QuotaTable;
 use viswarp_server::service::serve_with_metrics;
 use viswarp_server::ServerConfig;
 
@@ -42,10 +46,29 @@ struct Args {
     /// as `metrics on ADDR`). Off when unset.
     #[arg(long, env = "VISWARP_METRICS_LISTEN")]
     metrics_listen: Option<SocketAddr>,
-    /// Also accept gRPC-Web (HTTP/1.1, CORS open to any origin) for browser and Unity
-    /// WebGL clients.
+    /// Also accept gRPC-Web (HTTP/1.1 and HTTP/2) for browser and Unity WebGL clients.
     #[arg(long, env = "VISWARP_GRPC_WEB")]
     grpc_web: bool,
+    /// An origin gRPC-Web answers cross-origin calls from (repeat for several, or
+    /// comma-separate); none by default.
+    #[arg(
+        long = "cors-origin",
+        env = "VISWARP_CORS_ORIGINS",
+        value_delimiter = ','
+    )]
+    cors_origins: Vec<String>,
+    /// Bearer tokens: lines `TENANT TOKEN` or `TENANT sha256:HEX` (so the file need not
+    /// hold secrets). Clients send `authorization: Bearer TOKEN`; each tenant sees only
+    /// its own assets, scenes and sessions, plus the built-ins.
+    #[arg(long, env = "VISWARP_AUTH_TOKEN_FILE")]
+    auth_token_file: Option<PathBuf>,
+    /// Serve without a token file on a non-loopback address (everyone is one anonymous
+    /// tenant). Without it, a server with no token file listens on loopback only.
+    #[arg(long)]
+    allow_unauthenticated: bool,
+    /// Per-tenant quotas, TOML (`[quotas]` for all, `[tenants.NAME]` to override one).
+    #[arg(long, env = "VISWARP_CONFIG")]
+    config: Option<PathBuf>,
     /// On SIGTERM / Ctrl-C, how long open streams may drain before they end with
     /// UNAVAILABLE and the process exits, milliseconds.
     #[arg(long, default_value_t = 3000)]
@@ -77,6 +100,29 @@ fn main() -> anyhow::Result<()> {
 }
 
 async fn run(args: Args) -> anyhow::Result<()> {
+    let tokens = match &args.auth_token_file {
+        Some(path) => Some(Arc::new(
+            TokenTable::from_file(path).with_context(|| "--auth-token-file".to_string())?,
+        )),
+        None => None,
+    };
+    if tokens.is_none() && !args.listen.ip().is_loopback() && !args.allow_unauthenticated {
+        anyhow::bail!(
+            "refusing to listen on {} without --auth-token-file: anyone who reaches it could \
+             read and delete every scene and asset. Give --auth-token-file FILE, listen on \
+             127.0.0.1, or pass --allow-unauthenticated",
+            args.listen
+        );
+    }
+    let quotas = match &args.config {
+        Some(path) => {
+            let text = std::fs::read_to_string(path)
+                .with_context(|| format!("--config {}", path.display()))?;
+            QuotaTable::parse(&text)
+                .map_err(|e| anyhow::anyhow!("--config {}: {e}", path.display()))?
+        }
+        None => QuotaTable::default(),
+    };
     let listener = tokio::net::TcpListener::bind(args.listen)
         .await
         .with_context(|| format!("binding {}", args.listen))?;
@@ -96,6 +142,9 @@ async fn run(args: Args) -> anyhow::Result<()> {
         max_concurrent_evaluations: args.max_concurrent_evaluations.max(1),
         shutdown_grace: Duration::from_millis(args.shutdown_grace_ms),
         grpc_web: args.grpc_web,
+        cors_origins: args.cors_origins.clone(),
+        tokens,
+        quotas,
     };
     let shutdown = async {
         let ctrl_c = tokio::signal::ctrl_c();

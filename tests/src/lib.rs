@@ -80,6 +80,8 @@ fn is_fresh(bin: &std::path::Path) -> bool {
     let mut stack: Vec<PathBuf> = [
         "server/src",
         "server/Cargo.toml",
+        "engine/src",
+        "engine/Cargo.toml",
         "proto",
         "assets/builtin",
         "Cargo.lock",
@@ -182,6 +184,16 @@ impl ServerProcess {
 
     pub async fn client(&self) -> anyhow::Result<Client> {
         Ok(Client::connect(&self.addr).await?)
+    }
+
+    /// A client that sends `token` as its bearer token.
+    pub async fn client_with_token(&self, token: &str) -> anyhow::Result<Client> {
+        Ok(Client::connect(&self.addr).await?.with_token(token)?)
+    }
+
+    /// The server binary (built once per test process).
+    pub fn binary() -> anyhow::Result<PathBuf> {
+        server_binary()
     }
 
     /// Whether the process is still running (it must survive bad input).

@@ -36,13 +36,14 @@ pub fn parse_seconds(s: &str) -> Result<f64, String> {
 }
 
 /// Connects with the CLI's deadline; a refused connection is retried (server starting).
-pub async fn connect(addr: &str, timeout_s: f64) -> Result<Client> {
+pub async fn connect(addr: &str, timeout_s: f64, token: Option<&str>) -> Result<Client> {
     let timeout = Duration::from_secs_f64(timeout_s);
     Client::connect_with(
         addr,
         ConnectOptions {
             request_timeout: timeout,
             max_rpc_timeout: timeout.max(Duration::from_secs(3600)),
+            token: token.map(str::to_owned),
             ..ConnectOptions::default()
         },
     )

@@ -605,7 +605,8 @@ pub async fn run(addr: &str, timeout_s: f64, a: DemoArgs) -> Result<()> {
     } else {
         (addr.to_string(), None)
     };
-    let client = super::common::connect(&server, timeout_s).await?;
+    let token = std::env::var("VISWARP_TOKEN").ok();
+    let client = super::common::connect(&server, timeout_s, token.as_deref()).await?;
     let slow = client
         .clone()
         .with_request_timeout(Duration::from_secs_f64(a.clip_timeout));

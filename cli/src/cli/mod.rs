@@ -40,6 +40,9 @@ pub struct Cli {
     /// Per-request deadline, seconds.
     #[arg(long, global = true, default_value_t = 30.0)]
     pub timeout: f64,
+    /// Bearer token for a server started with --auth-token-file.
+    #[arg(long, global = true, env = "VISWARP_TOKEN", hide_env_values = true)]
+    pub token: Option<String>,
     #[command(subcommand)]
     pub cmd: Cmd,
 }
@@ -85,7 +88,7 @@ pub async fn run(cli: Cli) -> Result<()> {
     if !(cli.timeout.is_finite() && cli.timeout > 0.0) {
         bail!("--timeout must be > 0");
     }
-    let connect = || common::connect(&cli.addr, cli.timeout);
+    let connect = || common::connect(&cli.addr, cli.timeout, cli.token.as_deref());
     match cli.cmd {
         Cmd::Health { ref service } => inspect::health(&connect().await?, service).await,
         Cmd::Builtins { json } => inspect::builtins(&connect().await?, json).await,

@@ -280,7 +280,7 @@ pub fn record_evaluations(n: u64) {
 
 /// The exposition text of every metric, the session gauge read from `state` now.
 pub fn render(state: &State) -> String {
-    let open = state.sessions.lock().expect("sessions lock").len();
+    let open = state.open_session_count();
     METRICS.active_sessions.set(open as i64);
     let mut out = Vec::new();
     TextEncoder::new()

@@ -12,9 +12,11 @@
 //! holds the engine → proto conversions). `state.rs` is the shared store.
 
 mod assets;
+pub mod auth;
 pub mod metrics;
 mod parse;
 mod perception;
+pub mod quotas;
 mod reply;
 pub mod rpc_layer;
 mod scenes;
@@ -52,9 +54,16 @@ pub struct ServerConfig {
     /// How long open streams may drain after shutdown begins; then they end with
     /// UNAVAILABLE and [`serve`] returns.
     pub shutdown_grace: Duration,
-    /// Also accept gRPC-Web (HTTP/1.1 and HTTP/2, `application/grpc-web*`), with CORS
-    /// open to any origin, for browser and Unity WebGL clients.
+    /// Also accept gRPC-Web (HTTP/1.1 and HTTP/2, `application/grpc-web*`) for browser
+    /// and Unity WebGL clients; cross-origin calls only from [`ServerConfig::cors_origins`].
     pub grpc_web: bool,
+    /// Origins gRPC-Web answers cross-origin calls from (`https://app.example`); empty:
+    /// none (same-origin and non-browser clients only).
+    pub cors_origins: Vec<String>,
+    /// Bearer tokens → tenants; `None`: every request is the anonymous tenant.
+    pub tokens: Option<Arc<auth::TokenTable>>,
+    /// Per-tenant quotas.
+    pub quotas: quotas::QuotaTable,
 }
 
 impl Default for ServerConfig {
@@ -63,6 +72,9 @@ impl Default for ServerConfig {
             max_concurrent_evaluations: 4,
             shutdown_grace: SHUTDOWN_GRACE,
             grpc_web: false,
+            cors_origins: Vec::new(),
+            tokens: None,
+            quotas: quotas::QuotaTable::default(),
         }
     }
 }
@@ -88,11 +100,15 @@ async fn set_health(
 /// CORS for gRPC-Web: any origin (the API has no cookies or credentials), the request's
 /// headers mirrored so clients may send their own metadata, and the gRPC status headers
 /// exposed to scripts.
-fn grpc_web_cors() -> tower_http::cors::CorsLayer {
+fn grpc_web_cors(origins: &[String]) -> tower_http::cors::CorsLayer {
     use http::header::HeaderName;
     use tower_http::cors::{AllowHeaders, AllowOrigin, CorsLayer};
+    let origins: Vec<http::HeaderValue> = origins
+        .iter()
+        .filter_map(|o| http::HeaderValue::from_str(o).ok())
+        .collect();
     CorsLayer::new()
-        .allow_origin(AllowOrigin::any())
+        .allow_origin(AllowOrigin::list(origins))
         .allow_methods([http::Method::POST, http::Method::OPTIONS])
         .allow_headers(AllowHeaders::mirror_request())
         .expose_headers([
@@ -132,17 +148,14 @@ pub enum ServeError {
     Transport(#[from] tonic::transport::Error),
 }
 
-/// Runs CPU-bound work off the async runtime, bounded by the evaluation semaphore.
+/// Runs CPU-bound work for `tenant` off the async runtime, bounded by the tenant's and
+/// the server's evaluation semaphores.
 async fn run_blocking<T: Send + 'static>(
     state: &State,
+    tenant: &auth::Tenant,
     f: impl FnOnce() -> T + Send + 'static,
 ) -> Result<T, tonic::Status> {
-    let _permit = state
-        .evaluations
-        .clone()
-        .acquire_owned()
-        .await
-        .map_err(|_| tonic::Status::unavailable("server is shutting down"))?;
+    let _permits = state.evaluation_permit(tenant).await?;
     tokio::task::spawn_blocking(f)
         .await
         .map_err(|e| tonic::Status::internal(format!("evaluation task failed: {e}")))
@@ -164,11 +177,13 @@ pub async fn serve_with_metrics(
 ) -> Result<(), ServeError> {
     let t0 = std::time::Instant::now();
     let max_evaluations = config.max_concurrent_evaluations;
+    let quota_table = config.quotas.clone();
     let state = Arc::new(
-        tokio::task::spawn_blocking(move || State::with_builtins(max_evaluations)).await??,
+        tokio::task::spawn_blocking(move || State::with_builtins(max_evaluations, quota_table))
+            .await??,
     );
     tracing::info!(
-        scenes = state.scenes.read().expect("scene lock").len(),
+        scenes = state.builtin_scene_count(),
         load_ms = t0.elapsed().as_millis() as u64,
         "built-in scenes loaded"
     );
@@ -207,9 +222,13 @@ pub async fn serve_with_metrics(
     });
 
     let lifecycle = rpc_layer::Lifecycle::default();
+    // Health and reflection stay open; every viswarp.v1 service authenticates.
+    let authenticate = auth::Authenticate {
+        tokens: config.tokens.clone(),
+    };
     let web = config.grpc_web.then(|| {
         tower::ServiceBuilder::new()
-            .layer(grpc_web_cors())
+            .layer(grpc_web_cors(&config.cors_origins))
             .layer(tonic_web::GrpcWebLayer::new())
             .into_inner()
     });
@@ -224,18 +243,30 @@ pub async fn serve_with_metrics(
         .add_service(health_service)
         .add_service(reflection_v1)
         .add_service(reflection_v1alpha)
-        .add_service(AssetServiceServer::new(assets::Assets {
-            state: state.clone(),
-        }))
-        .add_service(SceneServiceServer::new(scenes::Scenes {
-            state: state.clone(),
-        }))
-        .add_service(PerceptionServiceServer::new(perception::Perception {
-            state: state.clone(),
-        }))
-        .add_service(WarpServiceServer::new(warp::Warp {
-            state: state.clone(),
-        }));
+        .add_service(AssetServiceServer::with_interceptor(
+            assets::Assets {
+                state: state.clone(),
+            },
+            authenticate.clone(),
+        ))
+        .add_service(SceneServiceServer::with_interceptor(
+            scenes::Scenes {
+                state: state.clone(),
+            },
+            authenticate.clone(),
+        ))
+        .add_service(PerceptionServiceServer::with_interceptor(
+            perception::Perception {
+                state: state.clone(),
+            },
+            authenticate.clone(),
+        ))
+        .add_service(WarpServiceServer::with_interceptor(
+            warp::Warp {
+                state: state.clone(),
+            },
+            authenticate,
+        ));
     let server = router.serve_with_incoming_shutdown(TcpListenerStream::new(listener), async {
         let _ = stop_rx.await;
     });

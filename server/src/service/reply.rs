@@ -1,8 +1,8 @@
 //! Engine values → reply messages: SceneInfo and AssetInfo, stage timings, controller
 //! diagnostics, perceived-label masks, humanoid role codes. Every RPC replies through
 //! these, so each engine type meets its proto message in one place.
-use super::state::State;
 use glam::{Quat, Vec3};
+use std::sync::Arc;
 use viswarp_engine::rig::roles::{Role, RoleMap, Side};
 use viswarp_engine::rig::Transform;
 use viswarp_engine::rig::{Clip, Skeleton};
@@ -218,9 +218,8 @@ pub fn asset_info(a: &AssetRecord) -> pb::AssetInfo {
     }
 }
 
-/// SceneInfo of every stored scene that `keep` accepts, in store order.
-pub fn scene_infos(state: &State, keep: impl Fn(&Scene) -> bool) -> Vec<pb::SceneInfo> {
-    let scenes = state.scenes.read().expect("scene lock");
+/// SceneInfo of every scene of `scenes` that `keep` accepts, in order.
+pub fn scene_infos(scenes: &[Arc<Scene>], keep: impl Fn(&Scene) -> bool) -> Vec<pb::SceneInfo> {
     scenes
         .iter()
         .filter(|e| keep(e))
@@ -228,10 +227,12 @@ pub fn scene_infos(state: &State, keep: impl Fn(&Scene) -> bool) -> Vec<pb::Scen
         .collect()
 }
 
-/// AssetInfo of every stored asset that `keep` accepts, in store order.
-pub fn asset_infos(state: &State, keep: impl Fn(&AssetRecord) -> bool) -> Vec<pb::AssetInfo> {
-    let lib = state.assets.read().expect("asset lock");
-    lib.assets
+/// AssetInfo of every asset of `assets` that `keep` accepts, in order.
+pub fn asset_infos(
+    assets: &[Arc<AssetRecord>],
+    keep: impl Fn(&AssetRecord) -> bool,
+) -> Vec<pb::AssetInfo> {
+    assets
         .iter()
         .filter(|a| keep(a))
         .map(|a| asset_info(a))

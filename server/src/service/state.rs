@@ -1,29 +1,51 @@
-//! Shared server state (mini-redis's `db`): the asset library, the scenes, and the
-//! semaphore that bounds concurrent evaluations.
+//! Shared server state (mini-redis's `db`): the built-in assets and scenes, every
+//! tenant's own assets, scenes and warp sessions, and the semaphores that bound
+//! concurrent evaluations (server-wide and per tenant).
+//!
+//! Every lookup takes the [`Tenant`] it acts for: a tenant sees the built-ins and its own
+//! things, and another tenant's id is simply not found (existence is not leaked).
+use super::auth::{random_session_id, Tenant};
 use super::parse::ResolvedFeature;
+use super::quotas::{QuotaTable, Quotas};
 use super::status::{invalid, not_found, Result};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, RwLock};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError, RwLock};
 use std::time::{Duration, Instant};
-use tokio::sync::Semaphore;
+use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 use tonic::Status;
 use viswarp_engine::error::EngineError;
-use viswarp_engine::scene::library::AssetLibrary;
+use viswarp_engine::scene::library::{AssetLibrary, AssetRecord};
 use viswarp_engine::scene::Scene;
 use viswarp_engine::session::WarpSession;
 use viswarp_proto::v1 as pb;
 
-/// Scenes a client may create.
-pub const MAX_USER_SCENES: usize = 256;
-/// Assets a client may upload.
-pub const MAX_USER_ASSETS: usize = 256;
-/// Open warp sessions (streams and WarpStep) at once.
-pub const MAX_SESSIONS: usize = 64;
+/// Open warp sessions on the whole server, over all tenants.
+pub const MAX_SESSIONS: usize = 1024;
+
+/// Bytes of uploads in flight (received, not yet imported) on the whole server.
+pub const MAX_INFLIGHT_UPLOAD_BYTES: usize = 256 * 1024 * 1024;
+
+/// Longest name or id echoed back in an error message, bytes (longer ones are cut).
+pub const MAX_ECHOED_BYTES: usize = 128;
+
+/// `id` as an error message may show it: at most [`MAX_ECHOED_BYTES`], cut on a
+/// character boundary.
+pub fn shown(id: &str) -> String {
+    if id.len() <= MAX_ECHOED_BYTES {
+        return id.to_owned();
+    }
+    let mut end = MAX_ECHOED_BYTES;
+    while !id.is_char_boundary(end) {
+        end -= 1;
+    }
+    format!("{}… ({} bytes)", &id[..end], id.len())
+}
 
 /// A warp session and what its frames need.
 pub struct SessionSlot {
-    pub inner: Mutex<SessionInner>,
+    pub tenant: Tenant,
+    inner: Mutex<SessionInner>,
 }
 
 pub struct SessionInner {
@@ -36,16 +58,20 @@ pub struct SessionInner {
     pub clip: Option<pb::ClipTime>,
     /// The last frame's camera, used when a frame leaves `camera` unset.
     pub camera: Option<viswarp_engine::trace::Camera>,
+    /// A frame panicked: the session's state is not trusted any more.
+    pub failed: bool,
 }
 
 impl SessionSlot {
     pub fn new(
+        tenant: Tenant,
         session: WarpSession,
         scene: Arc<Scene>,
         features: Vec<ResolvedFeature>,
         idle: Duration,
     ) -> SessionSlot {
         SessionSlot {
+            tenant,
             inner: Mutex::new(SessionInner {
                 session,
                 scene,
@@ -54,102 +80,443 @@ impl SessionSlot {
                 last_used: Instant::now(),
                 clip: None,
                 camera: None,
+                failed: false,
             }),
+        }
+    }
+
+    /// The session's state, for one frame. A frame that panicked marks the session
+    /// failed (the lock's poison is cleared, never propagated): every later frame gets
+    /// FAILED_PRECONDITION instead of a panic.
+    pub fn lock(&self) -> Result<MutexGuard<'_, SessionInner>> {
+        let guard = self.inner.lock().unwrap_or_else(|poisoned| {
+            let mut g = poisoned.into_inner();
+            g.failed = true;
+            self.inner.clear_poison();
+            g
+        });
+        if guard.failed {
+            return Err(Status::failed_precondition(
+                "this session failed in an earlier frame and is closed; open a new one",
+            ));
+        }
+        Ok(guard)
+    }
+
+    fn idle_expired(&self) -> bool {
+        match self.inner.try_lock() {
+            Ok(i) => i.failed || i.last_used.elapsed() >= i.idle,
+            Err(std::sync::TryLockError::Poisoned(_)) => true,
+            Err(std::sync::TryLockError::WouldBlock) => false,
         }
     }
 }
 
+fn read<T>(l: &RwLock<T>) -> std::sync::RwLockReadGuard<'_, T> {
+    // A panic while holding one of these locks leaves consistent data behind: every
+    // writer below completes its change in one statement.
+    l.read().unwrap_or_else(PoisonError::into_inner)
+}
+
+fn write<T>(l: &RwLock<T>) -> std::sync::RwLockWriteGuard<'_, T> {
+    l.write().unwrap_or_else(PoisonError::into_inner)
+}
+
+fn lock<T>(l: &Mutex<T>) -> MutexGuard<'_, T> {
+    l.lock().unwrap_or_else(PoisonError::into_inner)
+}
+
+/// One tenant's own things.
+#[derive(Default)]
+struct TenantData {
+    assets: AssetLibrary,
+    scenes: Vec<Arc<Scene>>,
+}
+
 pub struct State {
-    pub assets: RwLock<AssetLibrary>,
-    /// Built-ins first, then user scenes in creation order.
-    pub scenes: RwLock<Vec<Arc<Scene>>>,
+    builtin_assets: AssetLibrary,
+    builtin_scenes: Vec<Arc<Scene>>,
+    tenants: RwLock<HashMap<Tenant, TenantData>>,
+    /// Server-wide bound on evaluations running at once.
     pub evaluations: Arc<Semaphore>,
+    tenant_evaluations: Mutex<HashMap<Tenant, Arc<Semaphore>>>,
+    pub quotas: QuotaTable,
     /// Counter behind generated `scene-<n>` ids.
-    pub next_scene_id: AtomicU64,
-    pub sessions: Mutex<HashMap<String, Arc<SessionSlot>>>,
-    next_session_id: AtomicU64,
+    next_scene_id: AtomicU64,
+    sessions: Mutex<HashMap<String, Arc<SessionSlot>>>,
+    /// One permit per byte of upload in flight.
+    upload_budget: Arc<Semaphore>,
 }
 
 impl State {
     /// Loads the built-in assets and scenes (each static BVH is built here, once).
-    pub fn with_builtins(max_concurrent_evaluations: usize) -> Result<State, EngineError> {
+    pub fn with_builtins(
+        max_concurrent_evaluations: usize,
+        quotas: QuotaTable,
+    ) -> Result<State, EngineError> {
         let (lib, scenes) = AssetLibrary::with_builtins()?;
         Ok(State {
-            assets: RwLock::new(lib),
-            scenes: RwLock::new(scenes.into_iter().map(Arc::new).collect()),
+            builtin_assets: lib,
+            builtin_scenes: scenes.into_iter().map(Arc::new).collect(),
+            tenants: RwLock::new(HashMap::new()),
             evaluations: Arc::new(Semaphore::new(max_concurrent_evaluations)),
+            tenant_evaluations: Mutex::new(HashMap::new()),
+            quotas,
             next_scene_id: AtomicU64::new(0),
             sessions: Mutex::new(HashMap::new()),
-            next_session_id: AtomicU64::new(0),
+            upload_budget: Arc::new(Semaphore::new(MAX_INFLIGHT_UPLOAD_BYTES)),
         })
     }
 
-    /// Drops sessions idle past their timeout (a session busy with a frame is not idle).
+    /// Counts `n` received upload bytes against the server's in-flight budget until the
+    /// permit drops (when the upload ends); RESOURCE_EXHAUSTED when the budget is spent.
+    pub fn reserve_upload_bytes(&self, n: usize) -> Result<OwnedSemaphorePermit> {
+        self.upload_budget
+            .clone()
+            .try_acquire_many_owned(n as u32)
+            .map_err(|_| {
+                Status::resource_exhausted(format!(
+                    "the server holds {MAX_INFLIGHT_UPLOAD_BYTES} bytes of uploads in flight; retry later"
+                ))
+            })
+    }
+
+    /// Upload bytes in flight now.
+    pub fn upload_bytes_in_flight(&self) -> usize {
+        MAX_INFLIGHT_UPLOAD_BYTES - self.upload_budget.available_permits()
+    }
+
+    pub fn quotas_of(&self, tenant: &Tenant) -> Quotas {
+        self.quotas.of(tenant)
+    }
+
+    pub fn builtin_scene_count(&self) -> usize {
+        self.builtin_scenes.len()
+    }
+
+    // ---------------------------------------------------------------- evaluations
+
+    /// A permit to run one evaluation for `tenant`: the tenant's own bound first (so one
+    /// tenant cannot take every server-wide permit), then the server-wide one.
+    pub async fn evaluation_permit(
+        &self,
+        tenant: &Tenant,
+    ) -> Result<(OwnedSemaphorePermit, OwnedSemaphorePermit)> {
+        let own = {
+            let mut map = lock(&self.tenant_evaluations);
+            map.entry(tenant.clone())
+                .or_insert_with(|| {
+                    Arc::new(Semaphore::new(self.quotas_of(tenant).evaluations.max(1)))
+                })
+                .clone()
+        };
+        let closed = |_| Status::unavailable("server is shutting down");
+        let mine = own.acquire_owned().await.map_err(closed)?;
+        let all = self
+            .evaluations
+            .clone()
+            .acquire_owned()
+            .await
+            .map_err(closed)?;
+        Ok((mine, all))
+    }
+
+    // ---------------------------------------------------------------- assets
+
+    /// A built-in or one of `tenant`'s assets.
+    pub fn asset(&self, tenant: &Tenant, id: &str) -> Option<Arc<AssetRecord>> {
+        if let Some(a) = self.builtin_assets.get(id) {
+            return Some(a.clone());
+        }
+        read(&self.tenants)
+            .get(tenant)
+            .and_then(|t| t.assets.get(id).cloned())
+    }
+
+    /// The built-ins, then `tenant`'s assets in upload order.
+    pub fn assets(&self, tenant: &Tenant) -> Vec<Arc<AssetRecord>> {
+        let mut out = self.builtin_assets.assets.clone();
+        if let Some(t) = read(&self.tenants).get(tenant) {
+            out.extend(t.assets.assets.iter().cloned());
+        }
+        out
+    }
+
+    pub fn builtin_assets(&self) -> &[Arc<AssetRecord>] {
+        &self.builtin_assets.assets
+    }
+
+    /// Stores an imported asset for `tenant` within its quotas; `true` when the tenant
+    /// already held these bytes.
+    pub fn insert_asset(
+        &self,
+        tenant: &Tenant,
+        record: AssetRecord,
+    ) -> Result<(Arc<AssetRecord>, bool)> {
+        let q = self.quotas_of(tenant);
+        let mut map = write(&self.tenants);
+        let t = map.entry(tenant.clone()).or_default();
+        if let Some(existing) = t.assets.get(&record.id) {
+            return Ok((existing.clone(), true));
+        }
+        if t.assets.assets.len() >= q.assets {
+            return Err(Status::resource_exhausted(format!(
+                "quota: at most {} uploaded assets per tenant; delete one first",
+                q.assets
+            )));
+        }
+        let held: u64 = t.assets.assets.iter().map(|a| a.size_bytes).sum();
+        if held + record.size_bytes > q.stored_bytes {
+            return Err(Status::resource_exhausted(format!(
+                "quota: {} stored bytes per tenant; {held} held, this asset has {}",
+                q.stored_bytes, record.size_bytes
+            )));
+        }
+        Ok((t.assets.insert(record), false))
+    }
+
+    /// Removes one of `tenant`'s assets that none of its scenes uses.
+    pub fn remove_asset(&self, tenant: &Tenant, id: &str) -> Result<()> {
+        if self.builtin_assets.get(id).is_some() {
+            return Err(Status::failed_precondition(format!(
+                "asset '{}' is built in and cannot be deleted",
+                shown(id)
+            )));
+        }
+        let mut map = write(&self.tenants);
+        let gone = || not_found("asset_id", format!("asset '{}' not found", shown(id)));
+        let t = map.get_mut(tenant).ok_or_else(gone)?;
+        let record = t.assets.get(id).cloned().ok_or_else(gone)?;
+        let users: Vec<String> = t
+            .scenes
+            .iter()
+            .filter(|s| {
+                let sp = &s.spec;
+                sp.character.id == record.id
+                    || sp.environments.iter().any(|e| e.id == record.id)
+                    || sp.props.iter().any(|p| p.asset.id == record.id)
+                    || sp.clip_assets.iter().any(|c| c.id == record.id)
+            })
+            .map(|s| s.id.clone())
+            .collect();
+        if !users.is_empty() {
+            return Err(Status::failed_precondition(format!(
+                "asset '{}' is used by scenes {}",
+                shown(id),
+                users.join(", ")
+            )));
+        }
+        t.assets.assets.retain(|a| a.id != record.id);
+        Ok(())
+    }
+
+    // ---------------------------------------------------------------- scenes
+
+    /// A built-in or one of `tenant`'s scenes; `field` names the id in errors.
+    pub fn scene(&self, tenant: &Tenant, id: &str, field: &str) -> Result<Arc<Scene>> {
+        if id.is_empty() {
+            return Err(invalid(field, "is required"));
+        }
+        if let Some(s) = self.builtin_scenes.iter().find(|s| s.id == id) {
+            return Ok(s.clone());
+        }
+        read(&self.tenants)
+            .get(tenant)
+            .and_then(|t| t.scenes.iter().find(|s| s.id == id).cloned())
+            .ok_or_else(|| not_found(field, format!("scene '{}' not found", shown(id))))
+    }
+
+    /// The built-ins, then `tenant`'s scenes in creation order.
+    pub fn scenes(&self, tenant: &Tenant) -> Vec<Arc<Scene>> {
+        let mut out = self.builtin_scenes.clone();
+        if let Some(t) = read(&self.tenants).get(tenant) {
+            out.extend(t.scenes.iter().cloned());
+        }
+        out
+    }
+
+    pub fn builtin_scenes(&self) -> &[Arc<Scene>] {
+        &self.builtin_scenes
+    }
+
+    /// Checks that `tenant` may add a scene with id `id` (or, when `None`, picks a free
+    /// `scene-<n>` id): within its quota, and not a built-in's or its own scene's id.
+    pub fn claim_scene_id(&self, tenant: &Tenant, id: Option<&str>) -> Result<String> {
+        let map = read(&self.tenants);
+        let own = map.get(tenant).map_or(&[][..], |t| &t.scenes[..]);
+        self.check_scene_room(tenant, own)?;
+        let taken = |id: &str| {
+            self.builtin_scenes.iter().any(|x| x.id == id) || own.iter().any(|x| x.id == id)
+        };
+        match id {
+            Some(id) if taken(id) => Err(Status::already_exists(format!(
+                "scene.id: scene '{}' exists",
+                shown(id)
+            ))),
+            Some(id) => Ok(id.to_owned()),
+            None => loop {
+                let id = format!(
+                    "scene-{}",
+                    self.next_scene_id.fetch_add(1, Ordering::Relaxed) + 1
+                );
+                if !taken(&id) {
+                    break Ok(id);
+                }
+            },
+        }
+    }
+
+    fn check_scene_room(&self, tenant: &Tenant, own: &[Arc<Scene>]) -> Result<()> {
+        let q = self.quotas_of(tenant);
+        if own.len() >= q.scenes {
+            return Err(Status::resource_exhausted(format!(
+                "quota: at most {} scenes per tenant; delete one first",
+                q.scenes
+            )));
+        }
+        Ok(())
+    }
+
+    /// Stores a newly built scene for `tenant`, checking quota and id again (the build
+    /// ran without a lock).
+    pub fn insert_scene(&self, tenant: &Tenant, scene: Arc<Scene>) -> Result<()> {
+        let mut map = write(&self.tenants);
+        let t = map.entry(tenant.clone()).or_default();
+        self.check_scene_room(tenant, &t.scenes)?;
+        if self.builtin_scenes.iter().any(|x| x.id == scene.id)
+            || t.scenes.iter().any(|x| x.id == scene.id)
+        {
+            return Err(Status::already_exists(format!(
+                "scene.id: scene '{}' exists",
+                shown(&scene.id)
+            )));
+        }
+        t.scenes.push(scene);
+        Ok(())
+    }
+
+    /// Replaces `tenant`'s scene `scene.id` when it is still at revision `was`.
+    pub fn replace_scene(&self, tenant: &Tenant, scene: Arc<Scene>, was: u64) -> Result<()> {
+        let mut map = write(&self.tenants);
+        let gone = || {
+            not_found(
+                "scene_id",
+                format!("scene '{}' was deleted", shown(&scene.id)),
+            )
+        };
+        let t = map.get_mut(tenant).ok_or_else(gone)?;
+        let slot = t
+            .scenes
+            .iter_mut()
+            .find(|s| s.id == scene.id)
+            .ok_or_else(gone)?;
+        if slot.spec.revision != was {
+            return Err(Status::failed_precondition(format!(
+                "scene '{}' changed concurrently (revision {}); retry",
+                shown(&scene.id),
+                slot.spec.revision
+            )));
+        }
+        *slot = scene;
+        Ok(())
+    }
+
+    /// Deletes one of `tenant`'s scenes.
+    pub fn remove_scene(&self, tenant: &Tenant, id: &str) -> Result<()> {
+        if self.builtin_scenes.iter().any(|s| s.id == id) {
+            return Err(Status::failed_precondition(format!(
+                "scene '{}' is built in and cannot be deleted",
+                shown(id)
+            )));
+        }
+        let mut map = write(&self.tenants);
+        let t = map.get_mut(tenant);
+        let before = t.as_ref().map_or(0, |t| t.scenes.len());
+        if let Some(t) = t {
+            t.scenes.retain(|s| s.id != id);
+            if t.scenes.len() < before {
+                return Ok(());
+            }
+        }
+        Err(not_found(
+            "scene_id",
+            format!("scene '{}' not found", shown(id)),
+        ))
+    }
+
+    // ---------------------------------------------------------------- sessions
+
+    /// Drops sessions idle past their timeout (a session busy with a frame is not idle)
+    /// and failed ones.
     pub fn reap_sessions(&self) -> usize {
-        let mut map = self.sessions.lock().expect("sessions lock");
+        let mut map = lock(&self.sessions);
         let before = map.len();
-        map.retain(|_, s| {
-            s.inner
-                .try_lock()
-                .map_or(true, |i| i.last_used.elapsed() < i.idle)
-        });
+        map.retain(|_, s| !s.idle_expired());
         before - map.len()
     }
 
-    /// Registers a session; sessions idle past their timeout are dropped first.
+    pub fn open_session_count(&self) -> usize {
+        lock(&self.sessions).len()
+    }
+
+    /// Registers a session for its tenant under a fresh random id; sessions idle past
+    /// their timeout are dropped first.
     pub fn open_session(&self, slot: SessionSlot) -> Result<(String, Arc<SessionSlot>)> {
         self.reap_sessions();
-        let mut map = self.sessions.lock().expect("sessions lock");
-        if map.len() >= MAX_SESSIONS {
+        let q = self.quotas_of(&slot.tenant);
+        let mut map = lock(&self.sessions);
+        let mine = map.values().filter(|s| s.tenant == slot.tenant).count();
+        if mine >= q.sessions {
             return Err(Status::resource_exhausted(format!(
-                "at most {MAX_SESSIONS} open warp sessions"
+                "quota: at most {} open warp sessions per tenant",
+                q.sessions
             )));
         }
-        let id = format!(
-            "ws-{}",
-            self.next_session_id.fetch_add(1, Ordering::Relaxed) + 1
-        );
+        if map.len() >= MAX_SESSIONS {
+            return Err(Status::resource_exhausted(format!(
+                "at most {MAX_SESSIONS} open warp sessions on this server"
+            )));
+        }
+        let id = loop {
+            let id = random_session_id();
+            if !map.contains_key(&id) {
+                break id;
+            }
+        };
         let slot = Arc::new(slot);
         map.insert(id.clone(), slot.clone());
         Ok((id, slot))
     }
 
-    /// A live session (expired ones are removed and reported missing).
-    pub fn session(&self, id: &str) -> Result<Arc<SessionSlot>> {
-        let mut map = self.sessions.lock().expect("sessions lock");
-        let expired = match map.get(id) {
-            None => {
-                return Err(not_found(
-                    "session_id",
-                    format!("session '{id}' not found (closed or expired)"),
-                ))
-            }
-            Some(s) => s
-                .inner
-                .try_lock()
-                .is_ok_and(|i| i.last_used.elapsed() >= i.idle),
+    /// `tenant`'s live session `id` (expired ones are removed and reported missing;
+    /// another tenant's is missing too).
+    pub fn session(&self, tenant: &Tenant, id: &str) -> Result<Arc<SessionSlot>> {
+        let mut map = lock(&self.sessions);
+        let missing = || {
+            not_found(
+                "session_id",
+                format!("session '{}' not found (closed or expired)", shown(id)),
+            )
         };
-        if expired {
+        let slot = match map.get(id) {
+            Some(s) if s.tenant == *tenant => s.clone(),
+            _ => return Err(missing()),
+        };
+        if slot.idle_expired() {
             map.remove(id);
-            return Err(not_found("session_id", format!("session '{id}' expired")));
+            return Err(not_found(
+                "session_id",
+                format!("session '{}' expired", shown(id)),
+            ));
         }
-        Ok(map[id].clone())
+        Ok(slot)
     }
 
-    pub fn close_session(&self, id: &str) {
-        self.sessions.lock().expect("sessions lock").remove(id);
-    }
-
-    pub fn scene(&self, id: &str, field: &str) -> Result<Arc<Scene>> {
-        if id.is_empty() {
-            return Err(invalid(field, "is required"));
+    /// Closes `tenant`'s session `id` (another tenant's is left alone).
+    pub fn close_session(&self, tenant: &Tenant, id: &str) {
+        let mut map = lock(&self.sessions);
+        if map.get(id).is_some_and(|s| s.tenant == *tenant) {
+            map.remove(id);
         }
-        self.scenes
-            .read()
-            .expect("scene lock")
-            .iter()
-            .find(|s| s.id == id)
-            .cloned()
-            .ok_or_else(|| not_found(field, format!("scene '{id}' not found")))
     }
 }

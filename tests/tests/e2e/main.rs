@@ -7,6 +7,7 @@ use viswarp_e2e::{shared_data, ServerProcess};
 
 mod client_lib;
 mod ops;
+mod security;
 mod warp_extras;
 
 const CAM_POS: [f32; 3] = [0.0, 1.5, 3.2];

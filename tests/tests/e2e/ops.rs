@@ -536,7 +536,8 @@ fn header<'a>(h: &'a HeaderMap, name: &str) -> &'a str {
 
 #[test]
 fn grpc_web_over_http1_with_cors() {
-    let server = ServerProcess::start_with(&["--grpc-web"]).unwrap();
+    let server =
+        ServerProcess::start_with(&["--grpc-web", "--cors-origin", "http://game.example"]).unwrap();
     let addr = server.addr.clone();
     rt().block_on(async {
         let (status, headers, body) = http1(
@@ -554,7 +555,10 @@ fn grpc_web_over_http1_with_cors() {
             header(&headers, "content-type").starts_with("application/grpc-web"),
             "{headers:?}"
         );
-        assert_eq!(header(&headers, "access-control-allow-origin"), "*");
+        assert_eq!(
+            header(&headers, "access-control-allow-origin"),
+            "http://game.example"
+        );
         let expose = header(&headers, "access-control-expose-headers");
         assert!(
             expose.contains("grpc-status") && expose.contains("grpc-message"),
@@ -633,13 +637,33 @@ fn grpc_web_over_http1_with_cors() {
         let (status, headers, _) = http1(&addr, preflight).await.unwrap();
         println!("preflight {status}: {headers:?}");
         assert_eq!(status, StatusCode::OK);
-        assert_eq!(header(&headers, "access-control-allow-origin"), "*");
+        assert_eq!(
+            header(&headers, "access-control-allow-origin"),
+            "http://game.example"
+        );
         assert!(header(&headers, "access-control-allow-methods").contains("POST"));
         let allow = header(&headers, "access-control-allow-headers");
         for h in ["content-type", "x-grpc-web", "x-user-agent"] {
             assert!(allow.contains(h), "{h} in {allow}");
         }
         assert_eq!(header(&headers, "access-control-max-age"), "86400");
+
+        // Any other origin is not allowed: a page there cannot call the server.
+        let foreign = Request::builder()
+            .method(Method::OPTIONS)
+            .uri(format!("http://{addr}/viswarp.v1.SceneService/DeleteScene"))
+            .header("host", &addr)
+            .header("origin", "http://evil.example")
+            .header("access-control-request-method", "POST")
+            .header("access-control-request-headers", "content-type,x-grpc-web")
+            .body(Full::new(Bytes::new()))
+            .unwrap();
+        let (_, headers, _) = http1(&addr, foreign).await.unwrap();
+        assert_eq!(
+            header(&headers, "access-control-allow-origin"),
+            "",
+            "no CORS grant for an origin not listed: {headers:?}"
+        );
 
         // Native gRPC over HTTP/2 is unaffected.
         let client = server.client().await.unwrap();

@@ -1,4 +1,5 @@
 //! ListAssets: every asset, or those of one format.
+use super::super::auth::Tenant;
 use super::super::reply::{asset_infos, format_code};
 use super::super::state::State;
 use super::super::status::Result;
@@ -10,8 +11,11 @@ pub(super) async fn list_assets(
     state: &Arc<State>,
     request: Request<pb::ListAssetsRequest>,
 ) -> Result<Response<pb::ListAssetsResponse>> {
+    let tenant = Tenant::of(&request);
     let want = request.get_ref().format;
-    let assets = asset_infos(state, |a| want == 0 || format_code(a.format) == want);
+    let assets = asset_infos(&state.assets(&tenant), |a| {
+        want == 0 || format_code(a.format) == want
+    });
     Ok(Response::new(pb::ListAssetsResponse {
         assets,
         next_page_token: String::new(),

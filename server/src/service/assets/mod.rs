@@ -14,6 +14,8 @@ use viswarp_proto::v1::asset_service_server::AssetService;
 pub const MAX_CHUNK_BYTES: usize = 64 * 1024;
 /// Bytes per asset.
 pub const MAX_ASSET_BYTES: u64 = 64 * 1024 * 1024;
+/// An upload that sends no message for this long ends with DEADLINE_EXCEEDED.
+pub const UPLOAD_STALL: std::time::Duration = std::time::Duration::from_secs(30);
 
 pub struct Assets {
     pub state: Arc<State>,

@@ -1,11 +1,12 @@
 //! UploadAsset (client stream): a header, then chunks of at most [`MAX_CHUNK_BYTES`];
 //! the bytes are checked against the header (size, SHA-256), imported off the async
 //! threads and stored content-addressed (`sha256:<hex>`).
+use super::super::auth::Tenant;
 use super::super::parse;
 use super::super::reply::asset_info;
-use super::super::state::{State, MAX_USER_ASSETS};
+use super::super::state::State;
 use super::super::status::{engine_status, invalid, Fields, Result};
-use super::{MAX_ASSET_BYTES, MAX_CHUNK_BYTES};
+use super::{MAX_ASSET_BYTES, MAX_CHUNK_BYTES, UPLOAD_STALL};
 use std::sync::Arc;
 use tokio_stream::StreamExt;
 use tonic::{Request, Response, Status, Streaming};
@@ -50,6 +51,7 @@ pub(super) async fn upload_asset(
     state: &Arc<State>,
     request: Request<Streaming<pb::UploadAssetRequest>>,
 ) -> Result<Response<pb::UploadAssetResponse>> {
+    let tenant = Tenant::of(&request);
     let mut stream = request.into_inner();
     let header = match stream.next().await {
         Some(Ok(pb::UploadAssetRequest {
@@ -65,9 +67,24 @@ pub(super) async fn upload_asset(
     };
     let (format, options) = header_of(&header)?;
     let total = header.total_size_bytes as usize;
-    let mut bytes = Vec::with_capacity(total);
+    // The buffer grows with the bytes received, never with the declared size, and every
+    // byte held counts against the server's in-flight upload budget until the upload
+    // ends.
+    let mut bytes = Vec::new();
+    let mut budget = Vec::new();
     let mut k = 0usize;
-    while let Some(msg) = stream.next().await {
+    loop {
+        let msg = match tokio::time::timeout(UPLOAD_STALL, stream.next()).await {
+            Ok(Some(m)) => m,
+            Ok(None) => break,
+            Err(_) => {
+                return Err(Status::deadline_exceeded(format!(
+                    "upload stalled: no message for {} s after {} of {total} bytes",
+                    UPLOAD_STALL.as_secs(),
+                    bytes.len()
+                )))
+            }
+        };
         k += 1;
         match msg?.msg {
             Some(pb::upload_asset_request::Msg::Chunk(c)) => {
@@ -83,6 +100,7 @@ pub(super) async fn upload_asset(
                         format!("the chunks exceed header.total_size_bytes = {total}"),
                     ));
                 }
+                budget.push(state.reserve_upload_bytes(c.len())?);
                 bytes.extend_from_slice(&c);
             }
             Some(pb::upload_asset_request::Msg::Header(_)) => {
@@ -111,14 +129,9 @@ pub(super) async fn upload_asset(
             ));
         }
     }
-    if let Some(existing) = state
-        .assets
-        .read()
-        .expect("asset lock")
-        .get(&format!("sha256:{sha}"))
-    {
+    if let Some(existing) = state.asset(&tenant, &format!("sha256:{sha}")) {
         return Ok(Response::new(pb::UploadAssetResponse {
-            asset: Some(asset_info(existing)),
+            asset: Some(asset_info(&existing)),
             already_existed: true,
         }));
     }
@@ -130,14 +143,7 @@ pub(super) async fn upload_asset(
     })
     .await
     .map_err(|e| Status::internal(format!("import task failed: {e}")))??;
-    let mut lib = state.assets.write().expect("asset lock");
-    if lib.assets.iter().filter(|a| !a.built_in).count() >= MAX_USER_ASSETS {
-        return Err(Status::resource_exhausted(format!(
-            "at most {MAX_USER_ASSETS} uploaded assets; delete one first"
-        )));
-    }
-    let already = lib.get(&record.id).is_some();
-    let rec = lib.insert(record);
+    let (rec, already) = state.insert_asset(&tenant, record)?;
     Ok(Response::new(pb::UploadAssetResponse {
         asset: Some(asset_info(&rec)),
         already_existed: already,

@@ -1,5 +1,6 @@
 //! EstimateFeatures: one evaluation of a pose under a camera, the features' values and,
 //! on request, the perceived-label mask the next frame's motion coverage needs.
+use super::super::auth::Tenant;
 use super::super::metrics;
 use super::super::parse;
 use super::super::reply;
@@ -15,8 +16,9 @@ pub(super) async fn estimate_features(
     state: &Arc<State>,
     request: Request<pb::EstimateFeaturesRequest>,
 ) -> Result<Response<pb::EstimateFeaturesResponse>> {
+    let tenant = Tenant::of(&request);
     let req = request.into_inner();
-    let scene = state.scene(&req.scene_id, "scene_id")?;
+    let scene = state.scene(&tenant, &req.scene_id, "scene_id")?;
     let camera = parse::camera_or_default(&scene, req.camera.as_ref(), "camera")?;
     let locals = parse::pose(&scene, req.pose.as_ref(), "pose")?;
     let features = parse::features(&scene, &req.features, "features")?;
@@ -30,7 +32,7 @@ pub(super) async fn estimate_features(
     let queries: Vec<_> = features.iter().map(|f| f.query).collect();
     let return_mask = req.return_mask;
     let parts = scene.parts.clone();
-    let (eval, mask) = run_blocking(state, move || {
+    let (eval, mask) = run_blocking(state, &tenant, move || {
         let scene = parse::with_changes(scene, &changes, "scene_changes")?;
         let eval = evaluate(&scene, &locals, &camera, &queries, previous.as_deref());
         let mask = return_mask.then(|| reply::label_mask(&eval.samples.perceived_parts()));

@@ -1,5 +1,6 @@
 //! Render: debug images (part ids, perceived mask, luminance) of a pose under a camera,
 //! as PNGs, with the part colour legend.
+use super::super::auth::Tenant;
 use super::super::parse;
 use super::super::run_blocking;
 use super::super::state::State;
@@ -22,8 +23,9 @@ pub(super) async fn render(
     state: &Arc<State>,
     request: Request<pb::RenderRequest>,
 ) -> Result<Response<pb::RenderResponse>> {
+    let tenant = Tenant::of(&request);
     let req = request.into_inner();
-    let scene = state.scene(&req.scene_id, "scene_id")?;
+    let scene = state.scene(&tenant, &req.scene_id, "scene_id")?;
     let camera = parse::camera_or_default(&scene, req.camera.as_ref(), "camera")?;
     let locals = parse::pose(&scene, req.pose.as_ref(), "pose")?;
     let changes = parse::scene_changes(req.scene_changes.as_ref(), "scene_changes")?;
@@ -69,7 +71,7 @@ pub(super) async fn render(
             }
         })
         .collect();
-    let (images, ms) = run_blocking(state, move || {
+    let (images, ms) = run_blocking(state, &tenant, move || {
         let t0 = std::time::Instant::now();
         let scene = parse::with_changes(scene, &changes, "scene_changes")?;
         let samples = trace_frame(&scene, &locals, &camera);

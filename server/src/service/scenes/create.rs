@@ -1,15 +1,15 @@
 //! CreateScene: a new scene from a character asset (or a copy of a stored scene), with
 //! environments, props, lights, part tags, clip assets, role overrides, perception and
 //! a default camera. The scene (its environment BVH) is built with no lock held.
+use super::super::auth::Tenant;
 use super::super::parse;
 use super::super::reply::scene_info;
-use super::super::state::{State, MAX_USER_SCENES};
+use super::super::state::{shown, State};
 use super::super::status::{engine_status, invalid, Fields, Result};
 use super::blocking;
 use super::spec::{asset, camera_descriptor, props, valid_scene_id};
-use std::sync::atomic::Ordering;
 use std::sync::Arc;
-use tonic::{Request, Response, Status};
+use tonic::{Request, Response};
 use viswarp_engine::error::Input;
 use viswarp_engine::scene::{Scene, SceneSpec};
 use viswarp_proto::v1 as pb;
@@ -18,17 +18,23 @@ pub(super) async fn create_scene(
     state: &Arc<State>,
     request: Request<pb::CreateSceneRequest>,
 ) -> Result<Response<pb::CreateSceneResponse>> {
+    let tenant = Tenant::of(&request);
     let state = state.clone();
-    let scene = blocking(move || create(&state, request.into_inner())).await?;
+    let scene = blocking(move || create(&state, &tenant, request.into_inner())).await?;
     Ok(Response::new(pb::CreateSceneResponse {
         scene: Some(scene_info(&scene)),
     }))
 }
 
-fn create(state: &State, req: pb::CreateSceneRequest) -> Result<Arc<Scene>> {
+fn create(state: &State, tenant: &Tenant, req: pb::CreateSceneRequest) -> Result<Arc<Scene>> {
     let s = req.scene.unwrap_or_default();
     let mut spec = if req.copy_from_scene_id.is_empty() {
-        let character = asset(state, &s.character_asset_id, "scene.character_asset_id")?;
+        let character = asset(
+            state,
+            tenant,
+            &s.character_asset_id,
+            "scene.character_asset_id",
+        )?;
         let root = match &s.character_root {
             Some(t) => parse::transform(t, "scene.character_root")?,
             None => viswarp_engine::rig::Transform::IDENTITY,
@@ -36,13 +42,18 @@ fn create(state: &State, req: pb::CreateSceneRequest) -> Result<Arc<Scene>> {
         SceneSpec::for_character(character, root)
     } else {
         let mut spec = state
-            .scene(&req.copy_from_scene_id, "copy_from_scene_id")?
+            .scene(tenant, &req.copy_from_scene_id, "copy_from_scene_id")?
             .spec
             .clone();
         spec.built_in = false;
         spec.revision = 1;
         if !s.character_asset_id.is_empty() {
-            spec.character = asset(state, &s.character_asset_id, "scene.character_asset_id")?;
+            spec.character = asset(
+                state,
+                tenant,
+                &s.character_asset_id,
+                "scene.character_asset_id",
+            )?;
         }
         if let Some(t) = &s.character_root {
             spec.character_root = parse::transform(t, "scene.character_root")?;
@@ -52,7 +63,7 @@ fn create(state: &State, req: pb::CreateSceneRequest) -> Result<Arc<Scene>> {
     if !s.id.is_empty() && !valid_scene_id(&s.id) {
         return Err(invalid(
             "scene.id",
-            format!("'{}' must match [a-z0-9_-]{{1,64}}", s.id),
+            format!("'{}' must match [a-z0-9_-]{{1,64}}", shown(&s.id)),
         ));
     }
     parse::name_field(&s.name, "scene.name")?;
@@ -64,11 +75,18 @@ fn create(state: &State, req: pb::CreateSceneRequest) -> Result<Arc<Scene>> {
             .environment_asset_ids
             .iter()
             .enumerate()
-            .map(|(k, id)| asset(state, id, &format!("scene.environment_asset_ids[{k}]")))
+            .map(|(k, id)| {
+                asset(
+                    state,
+                    tenant,
+                    id,
+                    &format!("scene.environment_asset_ids[{k}]"),
+                )
+            })
             .collect::<Result<Vec<_>>>()?;
     }
     if !s.props.is_empty() {
-        spec.props = props(state, &s.props, "scene.props")?;
+        spec.props = props(state, tenant, &s.props, "scene.props")?;
     }
     if !s.lights.is_empty() {
         if s.lights.len() > viswarp_engine::scene::MAX_LIGHTS {
@@ -120,7 +138,7 @@ fn create(state: &State, req: pb::CreateSceneRequest) -> Result<Arc<Scene>> {
             .clip_asset_ids
             .iter()
             .enumerate()
-            .map(|(k, id)| asset(state, id, &format!("scene.clip_asset_ids[{k}]")))
+            .map(|(k, id)| asset(state, tenant, id, &format!("scene.clip_asset_ids[{k}]")))
             .collect::<Result<Vec<_>>>()?;
     }
     if !s.roles.is_empty() {
@@ -145,45 +163,10 @@ fn create(state: &State, req: pb::CreateSceneRequest) -> Result<Arc<Scene>> {
         spec.description = s.description.clone();
     }
 
-    // Limits and the id are checked under a read lock, the scene (its environment BVH) is
-    // built with no lock held, and both are checked again when it is stored: lookups
-    // never wait for a build.
-    let full = |scenes: &[Arc<Scene>]| {
-        if scenes.iter().filter(|x| !x.built_in).count() >= MAX_USER_SCENES {
-            Err(Status::resource_exhausted(format!(
-                "at most {MAX_USER_SCENES} user scenes; delete one first"
-            )))
-        } else {
-            Ok(())
-        }
-    };
-    let taken = |scenes: &[Arc<Scene>], id: &str| {
-        if scenes.iter().any(|x| x.id == id) {
-            Err(Status::already_exists(format!(
-                "scene.id: scene '{id}' exists"
-            )))
-        } else {
-            Ok(())
-        }
-    };
-    spec.id = {
-        let scenes = state.scenes.read().expect("scene lock");
-        full(&scenes)?;
-        if s.id.is_empty() {
-            loop {
-                let id = format!(
-                    "scene-{}",
-                    state.next_scene_id.fetch_add(1, Ordering::Relaxed) + 1
-                );
-                if !scenes.iter().any(|x| x.id == id) {
-                    break id;
-                }
-            }
-        } else {
-            taken(&scenes, &s.id)?;
-            s.id.clone()
-        }
-    };
+    // Quota and id are checked first, the scene (its environment BVH) is built with no
+    // lock held, and both are checked again when it is stored: lookups never wait for a
+    // build.
+    spec.id = state.claim_scene_id(tenant, (!s.id.is_empty()).then_some(s.id.as_str()))?;
     spec.name = if s.name.is_empty() {
         spec.id.clone()
     } else {
@@ -193,9 +176,6 @@ fn create(state: &State, req: pb::CreateSceneRequest) -> Result<Arc<Scene>> {
         Scene::build(spec)
             .map_err(|e| engine_status(e, &Fields::new().at(Input::Scene, "scene")))?,
     );
-    let mut scenes = state.scenes.write().expect("scene lock");
-    full(&scenes)?;
-    taken(&scenes, &scene.id)?;
-    scenes.push(scene.clone());
+    state.insert_scene(tenant, scene.clone())?;
     Ok(scene)
 }

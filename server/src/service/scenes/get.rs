@@ -1,4 +1,5 @@
 //! GetScene: one scene's description.
+use super::super::auth::Tenant;
 use super::super::reply::scene_info;
 use super::super::state::State;
 use super::super::status::Result;
@@ -10,7 +11,8 @@ pub(super) async fn get_scene(
     state: &Arc<State>,
     request: Request<pb::GetSceneRequest>,
 ) -> Result<Response<pb::GetSceneResponse>> {
-    let scene = state.scene(&request.get_ref().scene_id, "scene_id")?;
+    let tenant = Tenant::of(&request);
+    let scene = state.scene(&tenant, &request.get_ref().scene_id, "scene_id")?;
     Ok(Response::new(pb::GetSceneResponse {
         scene: Some(scene_info(&scene)),
     }))

@@ -1,4 +1,5 @@
 //! ListScenes: every scene, built-ins first.
+use super::super::auth::Tenant;
 use super::super::reply::scene_infos;
 use super::super::state::State;
 use super::super::status::Result;
@@ -8,10 +9,10 @@ use viswarp_proto::v1 as pb;
 
 pub(super) async fn list_scenes(
     state: &Arc<State>,
-    _: Request<pb::ListScenesRequest>,
+    request: Request<pb::ListScenesRequest>,
 ) -> Result<Response<pb::ListScenesResponse>> {
     Ok(Response::new(pb::ListScenesResponse {
-        scenes: scene_infos(state, |_| true),
+        scenes: scene_infos(&state.scenes(&Tenant::of(&request)), |_| true),
         next_page_token: String::new(),
     }))
 }

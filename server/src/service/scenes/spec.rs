@@ -1,25 +1,27 @@
 //! The request pieces a scene is made of (assets by id, props, the default camera),
 //! shared by CreateScene and UpdateScene.
+use super::super::auth::Tenant;
 use super::super::parse;
-use super::super::state::State;
+use super::super::state::{shown, State};
 use super::super::status::{invalid, not_found, Result};
 use std::sync::Arc;
 use viswarp_engine::scene::library::AssetRecord;
 use viswarp_engine::scene::{CameraDescriptor, PropSpec};
 use viswarp_proto::v1 as pb;
 
-/// A stored asset by id (`field` names it).
-pub(super) fn asset(state: &State, id: &str, field: &str) -> Result<Arc<AssetRecord>> {
+/// A built-in or one of `tenant`'s assets by id (`field` names it).
+pub(super) fn asset(
+    state: &State,
+    tenant: &Tenant,
+    id: &str,
+    field: &str,
+) -> Result<Arc<AssetRecord>> {
     if id.is_empty() {
         return Err(invalid(field, "is required"));
     }
     state
-        .assets
-        .read()
-        .expect("asset lock")
-        .get(id)
-        .cloned()
-        .ok_or_else(|| not_found(field, format!("asset '{id}' not found")))
+        .asset(tenant, id)
+        .ok_or_else(|| not_found(field, format!("asset '{}' not found", shown(id))))
 }
 
 /// `[a-z0-9_-]{1,64}`.
@@ -33,6 +35,7 @@ pub(super) fn valid_scene_id(id: &str) -> bool {
 /// Prop attachments (at `field`).
 pub(super) fn props(
     state: &State,
+    tenant: &Tenant,
     list: &[pb::PropAttachment],
     field: &str,
 ) -> Result<Vec<PropSpec>> {
@@ -45,7 +48,7 @@ pub(super) fn props(
             }
             parse::name_field(&p.part, &format!("{f}.part"))?;
             Ok(PropSpec {
-                asset: asset(state, &p.asset_id, &format!("{f}.asset_id"))?,
+                asset: asset(state, tenant, &p.asset_id, &format!("{f}.asset_id"))?,
                 joint: p.joint.clone(),
                 offset: match &p.offset {
                     Some(t) => parse::transform(t, &format!("{f}.offset"))?,

@@ -1,9 +1,10 @@
 //! UpdateScene: stored changes to a user scene (node transforms, lights, perception, the
 //! character root, props, environments, the default camera), guarded by its revision.
+use super::super::auth::Tenant;
 use super::super::parse;
 use super::super::reply::scene_info;
 use super::super::state::State;
-use super::super::status::{engine_status, not_found, Fields, Result};
+use super::super::status::{engine_status, Fields, Result};
 use super::blocking;
 use super::spec::{asset, camera_descriptor, props};
 use std::sync::Arc;
@@ -16,15 +17,16 @@ pub(super) async fn update_scene(
     state: &Arc<State>,
     request: Request<pb::UpdateSceneRequest>,
 ) -> Result<Response<pb::UpdateSceneResponse>> {
+    let tenant = Tenant::of(&request);
     let state = state.clone();
-    let scene = blocking(move || update(&state, request.into_inner())).await?;
+    let scene = blocking(move || update(&state, &tenant, request.into_inner())).await?;
     Ok(Response::new(pb::UpdateSceneResponse {
         scene: Some(scene_info(&scene)),
     }))
 }
 
-fn update(state: &State, req: pb::UpdateSceneRequest) -> Result<Arc<Scene>> {
-    let current = state.scene(&req.scene_id, "scene_id")?;
+fn update(state: &State, tenant: &Tenant, req: pb::UpdateSceneRequest) -> Result<Arc<Scene>> {
+    let current = state.scene(tenant, &req.scene_id, "scene_id")?;
     if current.built_in {
         return Err(Status::failed_precondition(format!(
             "scene '{}' is built in and read-only; copy it with CreateScene(copy_from_scene_id)",
@@ -45,14 +47,21 @@ fn update(state: &State, req: pb::UpdateSceneRequest) -> Result<Arc<Scene>> {
         spec.default_camera = camera_descriptor(c, "default_camera")?;
     }
     if let Some(list) = &req.props {
-        spec.props = props(state, &list.props, "props.props")?;
+        spec.props = props(state, tenant, &list.props, "props.props")?;
     }
     if let Some(list) = &req.environment_asset_ids {
         spec.environments = list
             .asset_ids
             .iter()
             .enumerate()
-            .map(|(k, id)| asset(state, id, &format!("environment_asset_ids.asset_ids[{k}]")))
+            .map(|(k, id)| {
+                asset(
+                    state,
+                    tenant,
+                    id,
+                    &format!("environment_asset_ids.asset_ids[{k}]"),
+                )
+            })
             .collect::<Result<Vec<_>>>()?;
     }
     spec.revision += 1;
@@ -61,17 +70,6 @@ fn update(state: &State, req: pb::UpdateSceneRequest) -> Result<Arc<Scene>> {
         .at(Input::Scene, "scene");
     let scene =
         Arc::new(Scene::build_changed(spec, &changes).map_err(|e| engine_status(e, &fields))?);
-    let mut scenes = state.scenes.write().expect("scene lock");
-    let slot = scenes
-        .iter_mut()
-        .find(|s| s.id == scene.id)
-        .ok_or_else(|| not_found("scene_id", format!("scene '{}' was deleted", scene.id)))?;
-    if slot.spec.revision != current.spec.revision {
-        return Err(Status::failed_precondition(format!(
-            "scene '{}' changed concurrently (revision {}); retry",
-            scene.id, slot.spec.revision
-        )));
-    }
-    *slot = scene.clone();
+    state.replace_scene(tenant, scene.clone(), current.spec.revision)?;
     Ok(scene)
 }

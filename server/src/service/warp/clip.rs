@@ -4,11 +4,12 @@
 //!
 //! The request is parsed and checked here ([`clip_plan`]); the frames are played by the
 //! engine's offline loop ([`viswarp_engine::offline`]).
+use super::super::auth::Tenant;
 use super::super::metrics;
 use super::super::parse;
 use super::super::reply;
 use super::super::run_blocking;
-use super::super::state::State;
+use super::super::state::{shown, State};
 use super::super::status::{engine_status, invalid, not_found, Fields, Result};
 use super::config::{self, prepare, Prepared};
 use glam::Vec3;
@@ -31,14 +32,18 @@ pub(super) async fn warp_clip(
     request: Request<pb::WarpClipRequest>,
 ) -> Result<Response<pb::WarpClipResponse>> {
     let t0 = Instant::now();
+    let tenant = Tenant::of(&request);
     let req = request.into_inner();
     let mut reply = if req.clip_asset_id.is_empty() {
-        let plan = clip_plan(state, &req)?;
-        run_blocking(state, move || run_clip(plan)).await??
+        let plan = clip_plan(state, &tenant, &req)?;
+        run_blocking(state, &tenant, move || run_clip(plan)).await??
     } else {
         // Retargeting the asset's clip is CPU work too: keep it off the async threads.
-        let st = state.clone();
-        run_blocking(state, move || clip_plan(&st, &req).and_then(run_clip)).await??
+        let (st, t) = (state.clone(), tenant.clone());
+        run_blocking(state, &tenant, move || {
+            clip_plan(&st, &t, &req).and_then(run_clip)
+        })
+        .await??
     };
     if let Some(t) = reply.timings.as_mut() {
         t.total_ms = t0.elapsed().as_secs_f64() * 1e3;
@@ -147,22 +152,17 @@ fn scene_clip(scene: &viswarp_engine::scene::Scene, name: &str) -> Result<Clip> 
 
 /// Validates a `WarpClip` request (cheap checks, before any evaluation; retargeting a
 /// clip asset's clip is the one costly step).
-fn clip_plan(state: &State, req: &pb::WarpClipRequest) -> Result<ClipPlan> {
+fn clip_plan(state: &State, tenant: &Tenant, req: &pb::WarpClipRequest) -> Result<ClipPlan> {
     // An unknown asset is NOT_FOUND whatever else the request holds.
     let asset = if req.clip_asset_id.is_empty() {
         None
     } else {
         parse::name_field(&req.clip_asset_id, "clip_asset_id")?;
-        let found = state
-            .assets
-            .read()
-            .expect("asset lock")
-            .get(&req.clip_asset_id)
-            .cloned();
+        let found = state.asset(tenant, &req.clip_asset_id);
         Some(found.ok_or_else(|| {
             not_found(
                 "clip_asset_id",
-                format!("asset '{}' not found", req.clip_asset_id),
+                format!("asset '{}' not found", shown(&req.clip_asset_id)),
             )
         })?)
     };
@@ -170,7 +170,7 @@ fn clip_plan(state: &State, req: &pb::WarpClipRequest) -> Result<ClipPlan> {
         .config
         .as_ref()
         .ok_or_else(|| invalid("config", "is required"))?;
-    let mut prepared = prepare(state, c)?;
+    let mut prepared = prepare(state, tenant, c)?;
     parse::name_field(&req.clip, "clip")?;
     let scene = &prepared.scene;
     let clip = match &asset {

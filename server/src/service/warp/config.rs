@@ -1,6 +1,7 @@
 //! A `WarpConfig` parsed into a session's configuration: the scene, the units, the
 //! feature targets, the controller and the idle timeout. Shared by WarpSession, WarpStep
 //! and WarpClip.
+use super::super::auth::Tenant;
 use super::super::parse::{self, ResolvedFeature};
 use super::super::state::State;
 use super::super::status::{engine_status, invalid, Fields, Result};
@@ -16,9 +17,8 @@ use viswarp_engine::scene::Scene;
 use viswarp_engine::session::{Mode, SessionConfig, TargetFeature, WarpSession};
 use viswarp_proto::v1 as pb;
 
-/// Default and largest idle timeout of a session.
+/// Default idle timeout of a session (the largest is a tenant quota).
 const DEFAULT_IDLE: Duration = Duration::from_secs(60);
-const MAX_IDLE_S: f32 = 3600.0;
 const MAX_TARGETS: usize = 64;
 const MAX_UNITS: usize = 22 + 64;
 
@@ -228,8 +228,9 @@ pub(super) struct Prepared {
 /// Validates a configuration (scene, units, targets, controller, idle timeout) and
 /// resolves it, without opening a session: WarpSession and WarpStep register one,
 /// WarpClip runs one privately.
-pub(super) fn prepare(state: &State, c: &pb::WarpConfig) -> Result<Prepared> {
-    let scene = state.scene(&c.scene_id, "config.scene_id")?;
+pub(super) fn prepare(state: &State, tenant: &Tenant, c: &pb::WarpConfig) -> Result<Prepared> {
+    let scene = state.scene(tenant, &c.scene_id, "config.scene_id")?;
+    let max_idle_s = state.quotas_of(tenant).max_idle_s as f32;
     let units = units(&scene, &c.units)?;
     let (targets, resolved) = targets(&scene, &c.targets, "config.targets")?;
     let (params, mode) = params(c.controller.as_ref())?;
@@ -237,13 +238,13 @@ pub(super) fn prepare(state: &State, c: &pb::WarpConfig) -> Result<Prepared> {
         DEFAULT_IDLE
     } else if c.idle_timeout_s.is_finite()
         && c.idle_timeout_s > 0.0
-        && c.idle_timeout_s <= MAX_IDLE_S
+        && c.idle_timeout_s <= max_idle_s
     {
         Duration::from_secs_f32(c.idle_timeout_s)
     } else {
         return Err(invalid(
             "config.idle_timeout_s",
-            format!("must be in (0, {MAX_IDLE_S}] seconds"),
+            format!("must be in (0, {max_idle_s}] seconds (this tenant's quota)"),
         ));
     };
     let started = pb::WarpSessionStarted {

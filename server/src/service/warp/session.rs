@@ -2,6 +2,7 @@
 //! itself ([`frame`]) is shared with WarpStep. A session's state lives in
 //! [`State::sessions`] until its stream ends, it is closed, or it idles past its
 //! timeout; a frame's `targets_set` replaces its targets from that frame on.
+use super::super::auth::Tenant;
 use super::super::metrics;
 use super::super::parse;
 use super::super::reply;
@@ -36,6 +37,7 @@ pub(super) async fn warp_session(
     state: &Arc<State>,
     request: Request<Streaming<pb::WarpSessionRequest>>,
 ) -> Result<Response<ResponseStream>> {
+    let tenant = Tenant::of(&request);
     let mut inbound = request.into_inner();
     let config = match inbound.next().await {
         Some(Ok(pb::WarpSessionRequest {
@@ -50,7 +52,7 @@ pub(super) async fn warp_session(
         None => return Err(invalid("config", "the stream ended before a config")),
     };
     let state = state.clone();
-    let (id, slot, started) = open(&state, &config)?;
+    let (id, slot, started) = open(&state, &tenant, &config)?;
     let (tx, rx) = tokio::sync::mpsc::channel::<Result<pb::WarpSessionResponse, Status>>(1);
     tokio::spawn(async move {
         let msg = pb::WarpSessionResponse {
@@ -78,7 +80,7 @@ pub(super) async fn warp_session(
                 }
             }
         }
-        state.close_session(&id);
+        state.close_session(&tenant, &id);
     });
     Ok(Response::new(Box::pin(
         tokio_stream::wrappers::ReceiverStream::new(rx),
@@ -88,11 +90,13 @@ pub(super) async fn warp_session(
 /// Validates a configuration and opens a session.
 pub(super) fn open(
     state: &State,
+    tenant: &Tenant,
     c: &pb::WarpConfig,
 ) -> Result<(String, Arc<SessionSlot>, pb::WarpSessionStarted)> {
-    let p = prepare(state, c)?;
+    let p = prepare(state, tenant, c)?;
     let session = config::session(p.config)?;
-    let (id, slot) = state.open_session(SessionSlot::new(session, p.scene, p.resolved, p.idle))?;
+    let slot = SessionSlot::new(tenant.clone(), session, p.scene, p.resolved, p.idle);
+    let (id, slot) = state.open_session(slot)?;
     Ok((
         id.clone(),
         slot,
@@ -107,7 +111,7 @@ pub(super) fn open(
 /// validated in full before it changes the session, so a rejected WarpStep frame leaves
 /// the session as it was.
 fn frame(slot: &SessionSlot, f: &pb::WarpFrame) -> Result<pb::WarpFrameResult> {
-    let mut st = slot.inner.lock().expect("session lock");
+    let mut st = slot.lock()?;
     st.last_used = Instant::now();
     let stored = st.scene.clone();
     let new_targets = if f.targets_set.is_empty() {
@@ -233,5 +237,6 @@ pub(super) async fn run_frame(
     slot: Arc<SessionSlot>,
     f: pb::WarpFrame,
 ) -> Result<pb::WarpFrameResult, Status> {
-    run_blocking(state, move || frame(&slot, &f)).await?
+    let tenant = slot.tenant.clone();
+    run_blocking(state, &tenant, move || frame(&slot, &f)).await?
 }

@@ -1,6 +1,7 @@
 //! WarpStep (unary, for gRPC-Web and engines without bidirectional streams): opens a
 //! session from a config or continues one by id, runs at most one frame, and closes the
 //! session on request.
+use super::super::auth::Tenant;
 use super::super::state::State;
 use super::super::status::{invalid, Result};
 use super::session::{open, run_frame};
@@ -12,14 +13,15 @@ pub(super) async fn warp_step(
     state: &Arc<State>,
     request: Request<pb::WarpStepRequest>,
 ) -> Result<Response<pb::WarpStepResponse>> {
+    let tenant = Tenant::of(&request);
     let req = request.into_inner();
     let (id, slot, started) = match &req.session {
         Some(pb::warp_step_request::Session::Config(c)) => {
-            let (id, slot, started) = open(state, c)?;
+            let (id, slot, started) = open(state, &tenant, c)?;
             (id, slot, Some(started))
         }
         Some(pb::warp_step_request::Session::SessionId(id)) => {
-            (id.clone(), state.session(id)?, None)
+            (id.clone(), state.session(&tenant, id)?, None)
         }
         None => return Err(invalid("session", "set session_id or config")),
     };
@@ -28,7 +30,7 @@ pub(super) async fn warp_step(
         None => None,
     };
     if req.close_session {
-        state.close_session(&id);
+        state.close_session(&tenant, &id);
     }
     Ok(Response::new(pb::WarpStepResponse {
         session_id: id,

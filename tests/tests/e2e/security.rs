@@ -1,0 +1,216 @@
+//! Tenants and tokens through the real binary: a server started with
+//! `--auth-token-file` refuses calls without a known bearer token, keeps each tenant's
+//! assets, scenes and sessions to itself (another tenant's id is NOT_FOUND), hands out
+//! random session ids, and a server without tokens refuses a public address.
+use super::rt;
+use std::process::{Command, Stdio};
+use tonic::Code;
+use viswarp_client::{pb, ClientError, ServingStatus};
+use viswarp_e2e::ServerProcess;
+
+const ALICE: &str = "alice-token-0123456789";
+const BOB: &str = "bob-token-abcdefghijkl";
+
+fn code(e: &ClientError) -> Option<Code> {
+    match e {
+        ClientError::Status(s) => Some(s.code()),
+        _ => None,
+    }
+}
+
+fn token_file() -> tempfile_path::TempPath {
+    let bob_hash: String = {
+        use sha2::Digest;
+        sha2::Sha256::digest(BOB.as_bytes())
+            .iter()
+            .map(|b| format!("{b:02x}"))
+            .collect()
+    };
+    tempfile_path::write(&format!(
+        "# two tenants; bob's token is stored hashed\nalice {ALICE}\nbob sha256:{bob_hash}\n"
+    ))
+}
+
+/// A file in the target directory that is removed on drop.
+mod tempfile_path {
+    use std::path::PathBuf;
+    pub struct TempPath(pub PathBuf);
+    impl Drop for TempPath {
+        fn drop(&mut self) {
+            let _ = std::fs::remove_file(&self.0);
+        }
+    }
+    pub fn write(text: &str) -> TempPath {
+        let dir = std::env::temp_dir();
+        let mut b = [0u8; 8];
+        getrandom::fill(&mut b).unwrap();
+        let name: String = b.iter().map(|x| format!("{x:02x}")).collect();
+        let p = dir.join(format!("viswarp-tokens-{name}.txt"));
+        std::fs::write(&p, text).unwrap();
+        TempPath(p)
+    }
+}
+
+fn copy_scene(id: &str, from: &str) -> pb::CreateSceneRequest {
+    pb::CreateSceneRequest {
+        scene: Some(pb::Scene {
+            id: id.into(),
+            ..Default::default()
+        }),
+        copy_from_scene_id: from.into(),
+    }
+}
+
+#[test]
+fn tenants_are_isolated_and_a_token_is_required() {
+    let tokens = token_file();
+    let path = tokens.0.to_str().unwrap().to_owned();
+    let server = ServerProcess::start_with(&["--auth-token-file", &path]).unwrap();
+    rt().block_on(async {
+        // Health stays open; everything else needs a known token.
+        let anonymous = server.client().await.unwrap();
+        assert_eq!(anonymous.health("").await.unwrap(), ServingStatus::Serving);
+        let e = anonymous.list_scenes().await.unwrap_err();
+        assert_eq!(code(&e), Some(Code::Unauthenticated), "{e}");
+        let stranger = server
+            .client_with_token("not-a-token-at-all-00")
+            .await
+            .unwrap();
+        let e = stranger.list_builtins().await.unwrap_err();
+        assert_eq!(code(&e), Some(Code::Unauthenticated), "{e}");
+
+        let alice = server.client_with_token(ALICE).await.unwrap();
+        let bob = server.client_with_token(BOB).await.unwrap();
+        let builtins = alice.list_builtins().await.unwrap();
+        assert_eq!(builtins.scenes.len(), 6, "both see the built-ins");
+        assert_eq!(bob.list_builtins().await.unwrap().scenes.len(), 6);
+
+        // Alice's scene and asset.
+        let scene = alice
+            .create_scene(copy_scene("room", "pillar"))
+            .await
+            .unwrap();
+        assert_eq!(scene.scene.unwrap().id, "room");
+        let tablet = viswarp_engine::scene::builtin::FILES
+            .iter()
+            .find(|f| f.name == "tablet.glb")
+            .unwrap()
+            .bytes
+            .to_vec();
+        let up = alice
+            .upload_asset("tablet.glb", pb::AssetFormat::Glb, tablet.clone())
+            .await
+            .unwrap();
+        let asset_id = up.asset.unwrap().id;
+
+        // Bob sees none of it: lists leave it out, lookups are NOT_FOUND, deletes too.
+        let bob_scenes: Vec<String> = bob
+            .list_scenes()
+            .await
+            .unwrap()
+            .into_iter()
+            .map(|s| s.scene.unwrap_or_default().id)
+            .collect();
+        assert!(!bob_scenes.contains(&"room".to_string()), "{bob_scenes:?}");
+        assert_eq!(bob_scenes.len(), 6, "only the built-ins: {bob_scenes:?}");
+        for e in [
+            bob.get_scene("room").await.unwrap_err(),
+            bob.delete_scene("room").await.unwrap_err(),
+            bob.get_asset(&asset_id).await.unwrap_err(),
+        ] {
+            assert_eq!(code(&e), Some(Code::NotFound), "{e}");
+        }
+        let bob_assets = bob
+            .assets()
+            .list_assets(bob.request(pb::ListAssetsRequest::default()))
+            .await
+            .unwrap()
+            .into_inner()
+            .assets;
+        assert!(bob_assets.iter().all(|a| a.id != asset_id));
+        // Ids are per tenant: Bob may have his own "room", and Alice's stays hers.
+        bob.create_scene(copy_scene("room", "open_room"))
+            .await
+            .unwrap();
+        let mine = alice.get_scene("room").await.unwrap().scene.unwrap();
+        let his = bob.get_scene("room").await.unwrap().scene.unwrap();
+        assert_ne!(
+            mine.environment_asset_ids, his.environment_asset_ids,
+            "two different scenes under one id: {mine:?} / {his:?}"
+        );
+        alice.get_asset(&asset_id).await.unwrap();
+
+        // Sessions: random ids, bound to their tenant.
+        let config = pb::WarpConfig {
+            scene_id: "pillar".into(),
+            units: vec![pb::WarpUnitSpec {
+                unit: Some(pb::warp_unit_spec::Unit::Standard(
+                    pb::StandardUnit::RightShoulderFlexion as i32,
+                )),
+                ..Default::default()
+            }],
+            targets: vec![super::maximize(&["hand_r"])],
+            ..Default::default()
+        };
+        let open = |c: pb::WarpConfig| pb::WarpStepRequest {
+            session: Some(pb::warp_step_request::Session::Config(c)),
+            frame: None,
+            close_session: false,
+        };
+        let a1 = alice
+            .warp_step(open(config.clone()))
+            .await
+            .unwrap()
+            .session_id;
+        let a2 = alice
+            .warp_step(open(config.clone()))
+            .await
+            .unwrap()
+            .session_id;
+        assert_ne!(a1, a2);
+        for id in [&a1, &a2] {
+            let hex = id.strip_prefix("ws-").expect("ws- prefix");
+            assert_eq!(hex.len(), 32, "128 random bits: {id}");
+            assert!(hex.bytes().all(|b| b.is_ascii_hexdigit()));
+        }
+        let by_id = |id: &str, close: bool| pb::WarpStepRequest {
+            session: Some(pb::warp_step_request::Session::SessionId(id.into())),
+            frame: None,
+            close_session: close,
+        };
+        let e = bob.warp_step(by_id(&a1, true)).await.unwrap_err();
+        assert_eq!(code(&e), Some(Code::NotFound), "{e}");
+        // Bob's attempt to close it left it open for Alice.
+        alice.warp_step(by_id(&a1, false)).await.unwrap();
+        alice.warp_step(by_id(&a1, true)).await.unwrap();
+        let e = alice.warp_step(by_id(&a1, false)).await.unwrap_err();
+        assert_eq!(code(&e), Some(Code::NotFound), "closed: {e}");
+    });
+}
+
+#[test]
+fn without_tokens_a_public_address_is_refused() {
+    let bin = ServerProcess::binary().unwrap();
+    let out = Command::new(&bin)
+        .args(["--listen", "0.0.0.0:0", "--log", "warn"])
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(!out.status.success(), "must not start: {out:?}");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("--auth-token-file") && err.contains("--allow-unauthenticated"),
+        "{err}"
+    );
+    // A bad token file is refused before listening, naming the line.
+    let bad = tempfile_path::write("alice short\n");
+    let out = Command::new(&bin)
+        .args(["--listen", "127.0.0.1:0", "--auth-token-file"])
+        .arg(&bad.0)
+        .stdin(Stdio::null())
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("line 1"), "{err}");
+}
