@@ -17,6 +17,7 @@ use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use glam::Vec3;
 use rayon::prelude::*;
 use std::time::Instant;
+use viswarp_engine::cancel::Cancel;
 use viswarp_engine::control::{ControllerParams, Target, TargetKind};
 use viswarp_engine::eval::{evaluate_with, EvalOptions, FeatureQuery, StepEvaluator, StepRequest};
 use viswarp_engine::features::FeatureKind;
@@ -118,6 +119,7 @@ fn textbook_step(scene: &Scene, m: &[Transform], cam: &Camera, s: &WarpSession) 
             let mut pose = m.to_vec();
             apply_units(m, units, &o, &mut pose);
             evaluate_with(scene, &pose, cam, &queries, None, EvalOptions::TEXTBOOK)
+                .expect("no cancel token")
                 .values
                 .iter()
                 .map(|v| v.value)
@@ -137,6 +139,7 @@ fn textbook_step(scene: &Scene, m: &[Transform], cam: &Camera, s: &WarpSession) 
             camera: cam,
             queries: &queries,
             previous: None,
+            cancel: Cancel::never(),
         })
         .unwrap();
     let center: Vec<f64> = fast.center.iter().map(|v| v.value).collect();
@@ -193,6 +196,7 @@ fn table(
             camera: &cam,
             queries: &queries,
             previous: None,
+            cancel: Cancel::never(),
         };
         eval.evaluate(&req).unwrap();
         let sv = eval.evaluate(&req).unwrap();

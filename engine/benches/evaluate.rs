@@ -175,7 +175,7 @@ fn full_evaluation(c: &mut Criterion) {
             ("rebuild", BvhUpdate::Rebuild),
             ("refit", BvhUpdate::RefitRest),
         ] {
-            let e = evaluate_with(scene, &locals, &cam, &queries, None, opts(update));
+            let e = evaluate_with(scene, &locals, &cam, &queries, None, opts(update)).unwrap();
             println!(
                 "{side}x{side} {label}: {} primary + {} shadow rays; stages ms: pose {:.2} skin {:.2} bvh {:.2} trace {:.2} features {:.2}",
                 e.stats.primary_rays, e.stats.shadow_rays, e.times.pose_ms, e.times.skin_ms, e.times.bvh_ms, e.times.trace_ms, e.times.features_ms
@@ -206,7 +206,7 @@ fn full_evaluation(c: &mut Criterion) {
 criterion_group!(benches, static_bvh, pose_update, rays, full_evaluation);
 criterion_main!(benches);
 
-fn opts(bvh: BvhUpdate) -> EvalOptions {
+fn opts(bvh: BvhUpdate) -> EvalOptions<'static> {
     EvalOptions {
         bvh,
         ..EvalOptions::default()

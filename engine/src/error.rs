@@ -171,6 +171,10 @@ pub enum EngineError {
     /// A size or count limit.
     #[error("{0}")]
     ResourceExhausted(String),
+    /// The caller's [`crate::cancel::Cancel`] token was set (or its deadline passed)
+    /// before the work finished.
+    #[error("cancelled")]
+    Cancelled,
     /// An asset could not be imported (malformed glTF, GLB or BVH; the message names the
     /// problem).
     #[error("import failed: {0}")]

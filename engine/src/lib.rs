@@ -4,7 +4,8 @@
 //! session — and the modules are layered so that each uses only the ones listed before
 //! it (a test holds the code to this order, docs/design.md §6):
 //!
-//! - [`error`]: what failed and in which engine input ([`error::Input`]);
+//! - [`error`]: what failed and in which engine input ([`error::Input`]); [`cancel`]: the
+//!   token long work checks to stop early;
 //! - [`trace`]: cameras and camera tracks, obvhs BVHs, shading, the per-pixel sample
 //!   buffer (flat kernels that know no scene);
 //! - [`features`]: the estimators over a sample buffer (coverage, extensions, motion
@@ -37,6 +38,7 @@
 //! assert!(eval.values[0].value > 0.0);
 //! ```
 
+pub mod cancel;
 pub mod control;
 pub mod error;
 pub mod eval;

@@ -4,6 +4,8 @@
 //! Enters: a [`Scene`], local joint transforms, a [`Camera`] and feature queries.
 //! Leaves: an [`Evaluation`] with one [`FeatureOutput`] per query, the sample buffer,
 //! ray counts and per-stage timings.
+use crate::cancel::Cancel;
+use crate::error::Result;
 use crate::features::{feature_for, FeatureInput, FeatureKind, FeatureOutput};
 use crate::rig::Transform;
 use crate::scene::{BvhUpdate, Scene};
@@ -44,23 +46,38 @@ pub struct Evaluation {
 
 use crate::ms;
 
-/// How an evaluation poses the character and which pixels it traces. Every choice
-/// gives the same features; they differ in cost (the benchmarks compare them).
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
-pub struct EvalOptions {
+/// How an evaluation poses the character and which pixels it traces, and the token that
+/// stops it. Every choice gives the same features; they differ in cost (the benchmarks
+/// compare them).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct EvalOptions<'a> {
     /// Refit the rest BVH (the default) or build a new one per pose.
     pub bvh: BvhUpdate,
     /// Trace every pixel of the raster instead of only the character's window.
     pub full_raster: bool,
+    /// Stop between rows once this is cancelled ([`evaluate_with`] then returns
+    /// [`crate::error::EngineError::Cancelled`]).
+    pub cancel: Option<&'a Cancel>,
 }
 
-impl EvalOptions {
+impl EvalOptions<'static> {
     /// The textbook evaluation, for comparisons: a new character BVH per pose and the
     /// whole raster traced.
-    pub const TEXTBOOK: EvalOptions = EvalOptions {
+    pub const TEXTBOOK: EvalOptions<'static> = EvalOptions {
         bvh: BvhUpdate::Rebuild,
         full_raster: true,
+        cancel: None,
     };
+}
+
+impl<'a> EvalOptions<'a> {
+    /// The default options, stopped by `cancel`.
+    pub fn cancellable(cancel: &'a Cancel) -> EvalOptions<'a> {
+        EvalOptions {
+            cancel: Some(cancel),
+            ..EvalOptions::default()
+        }
+    }
 }
 
 /// Runs one evaluation with the default [`EvalOptions`] ([`evaluate_with`] takes
@@ -77,7 +94,7 @@ pub fn evaluate(
     queries: &[FeatureQuery],
     previous: Option<&[PartId]>,
 ) -> Evaluation {
-    evaluate_with(
+    run(
         scene,
         locals,
         camera,
@@ -87,8 +104,24 @@ pub fn evaluate(
     )
 }
 
-/// [`evaluate`] with explicit [`EvalOptions`].
+/// [`evaluate`] with explicit [`EvalOptions`]; [`crate::error::EngineError::Cancelled`] when its
+/// token was cancelled before the evaluation finished.
 pub fn evaluate_with(
+    scene: &Scene,
+    locals: &[Transform],
+    camera: &Camera,
+    queries: &[FeatureQuery],
+    previous: Option<&[PartId]>,
+    options: EvalOptions,
+) -> Result<Evaluation> {
+    let cancel = options.cancel.unwrap_or(Cancel::never());
+    cancel.check()?;
+    let e = run(scene, locals, camera, queries, previous, options);
+    cancel.check()?;
+    Ok(e)
+}
+
+fn run(
     scene: &Scene,
     locals: &[Transform],
     camera: &Camera,
@@ -119,6 +152,7 @@ pub fn evaluate_with(
         camera,
         false,
         window,
+        options.cancel.unwrap_or(Cancel::never()),
         &mut samples,
     );
     // One unoccluded trace per distinct part set that needs it.

@@ -4,10 +4,13 @@
 //! traced, and the part set whose perception the mask layer shows. Leaves: 8-bit PNGs —
 //! part ids in a stable colour per part ([`part_colour`]), the perceived mask, the
 //! luminance.
+use crate::cancel::Cancel;
+use crate::error::Result;
 use crate::rig::Transform;
 use crate::scene::{BvhUpdate, Scene};
 use crate::trace::{
-    trace_samples, Camera, PartMask, SampleBuffer, PART_BACKGROUND, PART_ENVIRONMENT, PART_FIRST,
+    trace_samples_in, Camera, PartMask, PixelWindow, SampleBuffer, PART_BACKGROUND,
+    PART_ENVIRONMENT, PART_FIRST,
 };
 
 /// What one image shows.
@@ -44,21 +47,29 @@ pub fn part_colour(k: usize) -> [u8; 3] {
 }
 
 /// Every pixel of `camera` traced on `scene` with the character in pose `locals`
-/// (shading included).
-pub fn trace_frame(scene: &Scene, locals: &[Transform], camera: &Camera) -> SampleBuffer {
+/// (shading included); [`crate::error::EngineError::Cancelled`] once `cancel` is set.
+pub fn trace_frame(
+    scene: &Scene,
+    locals: &[Transform],
+    camera: &Camera,
+    cancel: &Cancel,
+) -> Result<SampleBuffer> {
     let bvh = scene.character_bvh(BvhUpdate::default());
     let character = scene.pose_character(locals, bvh).0.set;
     let mut samples = SampleBuffer::default();
-    trace_samples(
+    trace_samples_in(
         &scene.environment,
         &character,
         &scene.lights,
         &scene.perception,
         camera,
         true,
+        PixelWindow::full(camera),
+        cancel,
         &mut samples,
     );
-    samples
+    cancel.check()?;
+    Ok(samples)
 }
 
 fn encode_png(width: u32, height: u32, colour: png::ColorType, data: &[u8]) -> Vec<u8> {

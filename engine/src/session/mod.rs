@@ -9,6 +9,7 @@ mod image_motion;
 pub mod offline;
 mod search;
 
+use crate::cancel::Cancel;
 use crate::control::{
     finite_difference_poses, step, ControllerParams, Diagnostics, StepInput, Target, UnitLimits,
 };
@@ -138,6 +139,8 @@ pub struct WarpSession {
     probe: StepEvaluator,
     /// Evaluate every pose of a step in full instead (for benchmarks and checks).
     naive: bool,
+    /// Stops a frame between rows, perturbations and evaluations.
+    cancel: Cancel,
 }
 
 impl WarpSession {
@@ -180,6 +183,7 @@ impl WarpSession {
             evaluator: StepEvaluator::new(),
             probe: StepEvaluator::new(),
             naive: false,
+            cancel: Cancel::new(),
         })
     }
 
@@ -218,12 +222,19 @@ impl WarpSession {
     }
 
     /// One frame on the animation pose `m`, as the session's [`Mode`] says.
+    /// The token the next frames check: a cancelled one ends them with
+    /// [`EngineError::Cancelled`] (ω and the session stay as they were before the frame).
+    pub fn set_cancel(&mut self, cancel: Cancel) {
+        self.cancel = cancel;
+    }
+
     pub fn frame(
         &mut self,
         scene: &Scene,
         m: &[Transform],
         camera: &Camera,
     ) -> Result<FrameResult> {
+        self.cancel.check()?;
         // A raster change: the previous mask no longer maps onto the pixels, M_{t−1} = ∅.
         if self
             .previous
@@ -282,6 +293,7 @@ impl WarpSession {
                     camera,
                     queries: &queries,
                     previous,
+                    cancel: &self.cancel,
                 })?;
                 if want_unwarped {
                     let e = evaluate(scene, m, camera, &queries, previous);

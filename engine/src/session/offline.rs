@@ -10,8 +10,9 @@
 //!
 //! `WarpClip` (viswarp-server) and the scenario runners ([`crate::scenarios`]) both play
 //! their frames through it.
+use crate::cancel::Cancel;
 use crate::error::Result;
-use crate::eval::{evaluate, Evaluation, FeatureQuery};
+use crate::eval::{evaluate_with, EvalOptions, Evaluation, FeatureQuery};
 use crate::export::{clip_to_bvh, clip_to_glb};
 use crate::features::FeatureKind;
 use crate::rig::{Clip, Skeleton, Transform};
@@ -40,6 +41,8 @@ pub struct FrameLoop<'a> {
     previous: Option<Vec<PartId>>,
     frames: usize,
     times: FrameTimes,
+    /// Stops the loop's measuring evaluations (the session has its own token).
+    cancel: Cancel,
 }
 
 impl<'a> FrameLoop<'a> {
@@ -54,7 +57,15 @@ impl<'a> FrameLoop<'a> {
             previous: None,
             frames: 0,
             times: FrameTimes::default(),
+            cancel: Cancel::never().clone(),
         }
+    }
+
+    /// This loop, its measures stopped by `cancel` (give the session the same token with
+    /// [`WarpSession::set_cancel`] to stop its frames too).
+    pub fn with_cancel(mut self, cancel: Cancel) -> Self {
+        self.cancel = cancel;
+        self
     }
 
     /// m(t): the scene's rest pose with `clip`'s channels at clip time `t` (clamped to
@@ -75,13 +86,14 @@ impl<'a> FrameLoop<'a> {
     ) -> Result<OfflineFrame> {
         let camera = self.camera.at(t)?;
         let result = session.frame(self.scene, m, &camera)?;
-        let warped = evaluate(
+        let warped = evaluate_with(
             self.scene,
             &result.warped,
             &camera,
             &self.measures,
             self.previous.as_deref(),
-        );
+            EvalOptions::cancellable(&self.cancel),
+        )?;
         if self.motion {
             self.previous = Some(warped.samples.perceived_parts());
         }

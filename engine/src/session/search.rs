@@ -110,6 +110,7 @@ impl WarpSession {
             camera,
             queries,
             previous: self.previous.as_deref(),
+            cancel: &self.cancel,
         })?;
         tally.count(&v.times.reference, &v.stats, 1);
         Ok((
@@ -160,6 +161,7 @@ impl WarpSession {
             camera,
             queries,
             previous: self.previous.as_deref(),
+            cancel: &self.cancel,
         })?;
         tally.count(&v.times.reference, &v.stats, 1 + 2 * w as u32);
         tally.times.add_evaluation(&v.times.perturbations);

@@ -2,6 +2,7 @@
 use super::pixel::{PixelTracer, Shading, NO_HIT};
 use super::shading::{Light, Perception};
 use super::{Camera, PartId, PartMask, TriangleSet, PART_BACKGROUND};
+use crate::cancel::Cancel;
 use glam::{Vec3, Vec3A};
 use rayon::prelude::*;
 
@@ -92,6 +93,7 @@ pub fn trace_samples(
         camera,
         shade_environment,
         window,
+        Cancel::never(),
         out,
     )
 }
@@ -237,6 +239,7 @@ pub fn trace_samples_in(
     camera: &Camera,
     shade_environment: bool,
     window: PixelWindow,
+    cancel: &Cancel,
     out: &mut SampleBuffer,
 ) -> TraceStats {
     out.resize(camera.width, camera.height);
@@ -261,7 +264,8 @@ pub fn trace_samples_in(
         .enumerate()
         .map(|(j, ((part_row, lum_row), lit_row))| {
             let mut shadow = 0u64;
-            if (j as u32) < window.y0 || (j as u32) >= window.y1 {
+            // A cancelled trace skips its remaining rows (the caller checks the token).
+            if (j as u32) < window.y0 || (j as u32) >= window.y1 || cancel.is_cancelled() {
                 return (0, 0);
             }
             for i in window.x0 as usize..window.x1 as usize {
@@ -272,7 +276,9 @@ pub fn trace_samples_in(
                 lit_row[i] = px.lit;
                 shadow += px.shadow_rays as u64;
             }
-            ((window.x1 - window.x0) as u64, shadow)
+            let primary = (window.x1 - window.x0) as u64;
+            cancel.finished(primary + shadow);
+            (primary, shadow)
         })
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
     TraceStats {

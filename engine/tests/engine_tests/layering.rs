@@ -10,6 +10,7 @@ use std::path::Path;
 /// Modules from the bottom layer up; a module may import only modules listed before it.
 const LAYERS: &[&str] = &[
     "error",
+    "cancel",
     "ms",
     "trace",
     "features",

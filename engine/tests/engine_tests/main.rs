@@ -1,6 +1,7 @@
 //! The viswarp-engine test harness (one binary): exact-answer engine tests, malformed
 //! input, the layering rule, and the real-mocap scenarios.
 mod bvh;
+mod cancel;
 mod control;
 mod exact;
 mod export;

@@ -4,6 +4,7 @@
 //! occluders, several observers, all feature kinds and a previous-frame mask.
 use glam::Vec3;
 use std::sync::OnceLock;
+use viswarp_engine::cancel::Cancel;
 use viswarp_engine::eval::{evaluate, FeatureQuery, StepEvaluator, StepRequest};
 use viswarp_engine::features::FeatureKind;
 use viswarp_engine::rig::{apply_units, standard_units, Transform, WarpUnit};
@@ -119,6 +120,7 @@ fn check(
             camera: cam,
             queries: &q,
             previous: Some(&previous),
+            cancel: Cancel::never(),
         })
         .unwrap();
     let center: Vec<f64> = fast.center.iter().map(|v| v.value).collect();
@@ -294,6 +296,7 @@ fn step_rejects_bad_input_with_the_field() {
         camera: &cam,
         queries: &q,
         previous: None,
+        cancel: Cancel::never(),
     };
     let bad_omega = vec![0.0; 3];
     let nan_omega = {
@@ -487,6 +490,7 @@ fn one_evaluator_follows_a_moved_occluder_and_a_moved_camera() {
                 camera: cam,
                 queries: &q,
                 previous: None,
+                cancel: Cancel::never(),
             })
             .unwrap();
         let center: Vec<f64> = v.center.iter().map(|o| o.value).collect();
@@ -534,6 +538,7 @@ fn a_playing_clip_rebuilds_the_template_rarely() {
             camera: &cam,
             queries: &q,
             previous: None,
+            cancel: Cancel::never(),
         })
         .unwrap();
     }

@@ -48,6 +48,8 @@ struct Metrics {
     step: HistogramVec,
     active_sessions: IntGauge,
     evaluations: IntCounter,
+    cancelled: IntCounter,
+    upload_bytes: IntGauge,
 }
 
 fn build() -> prometheus::Result<Metrics> {
@@ -95,6 +97,17 @@ fn build() -> prometheus::Result<Metrics> {
         "Feature evaluations (one ray-traced pose each) run by EstimateFeatures, warp frames \
          and WarpClip.",
     )?;
+    let cancelled = IntCounter::new(
+        "viswarp_cancelled_total",
+        "Requests (or warp frames) whose evaluation work stopped early because the caller's \
+         deadline passed or it went away.",
+    )?;
+    let upload_bytes = IntGauge::new(
+        "viswarp_upload_bytes_in_flight",
+        "Bytes of uploads received and not yet imported (bounded server-wide).",
+    )?;
+    registry.register(Box::new(cancelled.clone()))?;
+    registry.register(Box::new(upload_bytes.clone()))?;
     registry.register(Box::new(started.clone()))?;
     registry.register(Box::new(handled.clone()))?;
     registry.register(Box::new(handling.clone()))?;
@@ -116,6 +129,8 @@ fn build() -> prometheus::Result<Metrics> {
         step,
         active_sessions,
         evaluations,
+        cancelled,
+        upload_bytes,
     })
 }
 
@@ -278,10 +293,18 @@ pub fn record_evaluations(n: u64) {
     METRICS.evaluations.inc_by(n);
 }
 
-/// The exposition text of every metric, the session gauge read from `state` now.
+/// Counts one request or frame stopped by its cancel token.
+pub fn record_cancelled() {
+    METRICS.cancelled.inc();
+}
+
+/// The exposition text of every metric, the gauges read from `state` now.
 pub fn render(state: &State) -> String {
     let open = state.open_session_count();
     METRICS.active_sessions.set(open as i64);
+    METRICS
+        .upload_bytes
+        .set(state.upload_bytes_in_flight() as i64);
     let mut out = Vec::new();
     TextEncoder::new()
         .encode(&METRICS.registry.gather(), &mut out)

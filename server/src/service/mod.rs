@@ -13,6 +13,7 @@
 
 mod assets;
 pub mod auth;
+mod deadline;
 pub mod metrics;
 mod parse;
 mod perception;

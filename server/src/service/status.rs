@@ -11,6 +11,11 @@ use viswarp_engine::error::{EngineError, Input, InputPath};
 
 pub(crate) type Result<T, E = Status> = std::result::Result<T, E>;
 
+/// [`engine_status`] with every input under its engine name.
+pub(crate) fn engine(e: EngineError) -> Status {
+    engine_status(e, &Fields::new())
+}
+
 /// INVALID_ARGUMENT naming `field`, with a `BadRequest` field violation.
 pub(crate) fn invalid(field: impl Into<String>, message: impl Into<String>) -> Status {
     let (field, message) = (field.into(), message.into());
@@ -86,6 +91,10 @@ pub(crate) fn engine_status(e: EngineError, fields: &Fields) -> Status {
         EngineError::FailedPrecondition(m) => Status::failed_precondition(m),
         EngineError::ResourceExhausted(m) => Status::resource_exhausted(m),
         e @ EngineError::Import(_) => Status::invalid_argument(e.to_string()),
+        EngineError::Cancelled => {
+            super::metrics::record_cancelled();
+            Status::cancelled("cancelled: the caller's deadline passed or it went away")
+        }
     }
 }
 

@@ -670,3 +670,55 @@ fn grpc_web_over_http1_with_cors() {
         assert_eq!(client.list_builtins().await.unwrap().scenes.len(), 6);
     });
 }
+
+#[test]
+fn a_deadline_stops_the_server_work_it_started() {
+    let server = ServerProcess::start_with(&["--metrics-listen", "127.0.0.1:0"]).unwrap();
+    let metrics = server.metrics_addr.clone().unwrap();
+    rt().block_on(async {
+        let cancelled = |text: &str| sample(text, "viswarp_cancelled_total", &[]).unwrap_or(0.0);
+        let before = cancelled(&scrape(&metrics).await);
+        let client = server
+            .client()
+            .await
+            .unwrap()
+            .with_request_timeout(Duration::from_millis(300));
+        // 481 frames at 256² (2 s at 240 Hz): seconds of work against a 300 ms deadline.
+        let request = pb::WarpClipRequest {
+            config: Some(session_config()),
+            clip: "wave_right".into(),
+            frame_rate_hz: 240.0,
+            camera_source: Some(pb::warp_clip_request::CameraSource::FixedCamera(
+                camera_look_at(CAM_POS, CAM_TARGET, FOV, 256, 256),
+            )),
+            ..Default::default()
+        };
+        let t0 = Instant::now();
+        let err = client.warp_clip(request).await.unwrap_err();
+        println!(
+            "WarpClip under a 300 ms deadline: {err} after {:?}",
+            t0.elapsed()
+        );
+        // The server stops the clip and counts it (between frames, well before it would
+        // have finished); the count is the engine's own, not a wall-clock guess.
+        let mut after = before;
+        for _ in 0..100 {
+            after = cancelled(&scrape(&metrics).await);
+            if after > before {
+                break;
+            }
+            tokio::time::sleep(Duration::from_millis(50)).await;
+        }
+        assert!(after > before, "viswarp_cancelled_total {before} → {after}");
+        // And it serves on.
+        let fresh = server.client().await.unwrap();
+        fresh
+            .estimate_features(estimate_req(
+                "open_room",
+                &["head"],
+                &[pb::FeatureKind::Coverage],
+            ))
+            .await
+            .unwrap();
+    });
+}

@@ -49,6 +49,7 @@ use reference::{build_reference, Reference};
 pub use plan::StepPlan;
 
 use super::{FeatureQuery, StageTimes};
+use crate::cancel::Cancel;
 use crate::error::{EngineError, Input, Result};
 use crate::features::{feature_for, FeatureOutput};
 use crate::rig::{try_apply_units, Transform, WarpUnit};
@@ -96,6 +97,8 @@ pub struct StepRequest<'a> {
     pub queries: &'a [FeatureQuery],
     /// The previous frame's final mask (one part id per pixel), for motion coverage.
     pub previous: Option<&'a [PartId]>,
+    /// Stops the step between rows and perturbations once cancelled.
+    pub cancel: &'a Cancel,
 }
 
 /// Per-stage milliseconds of a step: the reference evaluation, and the perturbations
@@ -202,6 +205,7 @@ impl StepEvaluator {
     /// per pixel, h is not finite and positive, or a query's kind has no estimator.
     pub fn evaluate(&mut self, req: &StepRequest) -> Result<StepValues> {
         validate(req)?;
+        req.cancel.check()?;
         let t0 = Instant::now();
         let mut theta = req.animation.to_vec();
         // Also checks ω (one finite value per unit) and the units' joints, before the
@@ -255,6 +259,7 @@ impl StepEvaluator {
             &mut values,
         );
 
+        req.cancel.check()?;
         let (w, q) = (req.units.len(), req.queries.len());
         self.outputs.clear();
         self.outputs.resize(2 * w * q, 0.0);
@@ -266,6 +271,9 @@ impl StepEvaluator {
             .par_chunks_mut(q.max(1))
             .enumerate()
             .map(|(j, out)| {
+                if req.cancel.is_cancelled() {
+                    return (StageTimes::default(), TraceStats::default(), 0);
+                }
                 let slot = rayon::current_thread_index().unwrap_or(0) % scratch.len();
                 let mut s = scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
                 s.sync(reference, req, generation);
@@ -285,6 +293,7 @@ impl StepEvaluator {
                     )
                 },
             );
+        req.cancel.check()?;
         values.times.perturbations = times;
         values.stats.primary_rays += stats.primary_rays;
         values.stats.shadow_rays += stats.shadow_rays;

@@ -189,6 +189,11 @@ pub(super) fn perturb(
     let mut retraced = 0u64;
     let tracer = ctx.tracer(&s.set);
     for j in rect.y0..rect.y1 {
+        // A cancelled step stops re-tracing (its values are discarded; the restore below
+        // still runs over what was patched).
+        if req.cancel.is_cancelled() {
+            break;
+        }
         for i in rect.x0..rect.x1 {
             let dir = camera.ray_direction(i, j);
             let ray = Ray::new(ctx.origin, dir, 0.0, f32::INFINITY);

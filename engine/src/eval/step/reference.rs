@@ -96,7 +96,7 @@ pub(super) fn build_reference(
         .zip(r.env_known.par_chunks_mut(w))
         .enumerate()
         .map(|(j, ((((part, lit), env), hit), known))| {
-            if (j as u32) < window.y0 || (j as u32) >= window.y1 {
+            if (j as u32) < window.y0 || (j as u32) >= window.y1 || req.cancel.is_cancelled() {
                 return (0u64, 0u64);
             }
             let mut shadow = 0u64;
@@ -113,7 +113,9 @@ pub(super) fn build_reference(
                 lit[i] = px.lit;
                 shadow += px.shadow_rays as u64;
             }
-            (window.x1 as u64 - window.x0 as u64, shadow)
+            let primary = window.x1 as u64 - window.x0 as u64;
+            req.cancel.finished(primary + shadow);
+            (primary, shadow)
         })
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
     values.stats.primary_rays += primary;

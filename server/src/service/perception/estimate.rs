@@ -1,15 +1,17 @@
 //! EstimateFeatures: one evaluation of a pose under a camera, the features' values and,
 //! on request, the perceived-label mask the next frame's motion coverage needs.
 use super::super::auth::Tenant;
+use super::super::deadline::RpcCancel;
 use super::super::metrics;
 use super::super::parse;
 use super::super::reply;
 use super::super::run_blocking;
 use super::super::state::State;
+use super::super::status::engine;
 use super::super::status::Result;
 use std::sync::Arc;
 use tonic::{Request, Response};
-use viswarp_engine::eval::evaluate;
+use viswarp_engine::eval::{evaluate_with, EvalOptions};
 use viswarp_proto::v1 as pb;
 
 pub(super) async fn estimate_features(
@@ -17,6 +19,8 @@ pub(super) async fn estimate_features(
     request: Request<pb::EstimateFeaturesRequest>,
 ) -> Result<Response<pb::EstimateFeaturesResponse>> {
     let tenant = Tenant::of(&request);
+    let cancel = RpcCancel::of(&request);
+    let token = cancel.token();
     let req = request.into_inner();
     let scene = state.scene(&tenant, &req.scene_id, "scene_id")?;
     let camera = parse::camera_or_default(&scene, req.camera.as_ref(), "camera")?;
@@ -34,7 +38,16 @@ pub(super) async fn estimate_features(
     let parts = scene.parts.clone();
     let (eval, mask) = run_blocking(state, &tenant, move || {
         let scene = parse::with_changes(scene, &changes, "scene_changes")?;
-        let eval = evaluate(&scene, &locals, &camera, &queries, previous.as_deref());
+        let options = EvalOptions::cancellable(&token);
+        let eval = evaluate_with(
+            &scene,
+            &locals,
+            &camera,
+            &queries,
+            previous.as_deref(),
+            options,
+        )
+        .map_err(engine)?;
         let mask = return_mask.then(|| reply::label_mask(&eval.samples.perceived_parts()));
         Ok::<_, tonic::Status>((eval, mask))
     })

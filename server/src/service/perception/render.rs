@@ -1,9 +1,11 @@
 //! Render: debug images (part ids, perceived mask, luminance) of a pose under a camera,
 //! as PNGs, with the part colour legend.
 use super::super::auth::Tenant;
+use super::super::deadline::RpcCancel;
 use super::super::parse;
 use super::super::run_blocking;
 use super::super::state::State;
+use super::super::status::engine;
 use super::super::status::{invalid, Result};
 use std::sync::Arc;
 use tonic::{Request, Response};
@@ -24,6 +26,8 @@ pub(super) async fn render(
     request: Request<pb::RenderRequest>,
 ) -> Result<Response<pb::RenderResponse>> {
     let tenant = Tenant::of(&request);
+    let cancel = RpcCancel::of(&request);
+    let token = cancel.token();
     let req = request.into_inner();
     let scene = state.scene(&tenant, &req.scene_id, "scene_id")?;
     let camera = parse::camera_or_default(&scene, req.camera.as_ref(), "camera")?;
@@ -74,7 +78,7 @@ pub(super) async fn render(
     let (images, ms) = run_blocking(state, &tenant, move || {
         let t0 = std::time::Instant::now();
         let scene = parse::with_changes(scene, &changes, "scene_changes")?;
-        let samples = trace_frame(&scene, &locals, &camera);
+        let samples = trace_frame(&scene, &locals, &camera, &token).map_err(engine)?;
         let images = layers
             .iter()
             .map(|&layer| pb::RenderedImage {

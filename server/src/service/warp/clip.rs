@@ -5,6 +5,7 @@
 //! The request is parsed and checked here ([`clip_plan`]); the frames are played by the
 //! engine's offline loop ([`viswarp_engine::offline`]).
 use super::super::auth::Tenant;
+use super::super::deadline::RpcCancel;
 use super::super::metrics;
 use super::super::parse;
 use super::super::reply;
@@ -16,6 +17,7 @@ use glam::Vec3;
 use std::sync::Arc;
 use std::time::Instant;
 use tonic::{Request, Response};
+use viswarp_engine::cancel::Cancel;
 use viswarp_engine::error::Input;
 use viswarp_engine::rig::{Clip, MAX_KEY_RATE_HZ};
 use viswarp_engine::scene::SceneChanges;
@@ -33,18 +35,21 @@ pub(super) async fn warp_clip(
 ) -> Result<Response<pb::WarpClipResponse>> {
     let t0 = Instant::now();
     let tenant = Tenant::of(&request);
+    let cancel = RpcCancel::of(&request);
+    let token = cancel.token();
     let req = request.into_inner();
     let mut reply = if req.clip_asset_id.is_empty() {
         let plan = clip_plan(state, &tenant, &req)?;
-        run_blocking(state, &tenant, move || run_clip(plan)).await??
+        run_blocking(state, &tenant, move || run_clip(plan, &token)).await??
     } else {
         // Retargeting the asset's clip is CPU work too: keep it off the async threads.
         let (st, t) = (state.clone(), tenant.clone());
         run_blocking(state, &tenant, move || {
-            clip_plan(&st, &t, &req).and_then(run_clip)
+            clip_plan(&st, &t, &req).and_then(|plan| run_clip(plan, &token))
         })
         .await??
     };
+    drop(cancel);
     if let Some(t) = reply.timings.as_mut() {
         t.total_ms = t0.elapsed().as_secs_f64() * 1e3;
         metrics::record_evaluations(t.evaluations as u64);
@@ -285,7 +290,7 @@ fn clip_plan(state: &State, tenant: &Tenant, req: &pb::WarpClipRequest) -> Resul
 /// Warps every frame of the clip with a private session (blocking: CPU work) and
 /// exports the warped motion. `warped` features are measured on the exported pose θ
 /// (one extra evaluation per frame), `unwarped` on m(t).
-fn run_clip(plan: ClipPlan) -> Result<pb::WarpClipResponse> {
+fn run_clip(plan: ClipPlan, cancel: &Cancel) -> Result<pb::WarpClipResponse> {
     let ClipPlan {
         prepared,
         clip,
@@ -302,9 +307,10 @@ fn run_clip(plan: ClipPlan) -> Result<pb::WarpClipResponse> {
         None => CameraPath::Fixed(parse::camera_or_default(&scene, None, "fixed_camera")?),
     };
     let mut session = config::session(prepared.config)?;
+    session.set_cancel(cancel.clone());
     let queries: Vec<_> = session.config.targets.iter().map(|t| t.query).collect();
     let features = &prepared.resolved;
-    let mut frames_loop = FrameLoop::new(&scene, &camera, &queries);
+    let mut frames_loop = FrameLoop::new(&scene, &camera, &queries).with_cancel(cancel.clone());
     let mut recording = Recording::with_capacity(times.len());
     let mut frames = Vec::with_capacity(times.len());
     for &t in &times {

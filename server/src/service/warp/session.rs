@@ -3,6 +3,7 @@
 //! [`State::sessions`] until its stream ends, it is closed, or it idles past its
 //! timeout; a frame's `targets_set` replaces its targets from that frame on.
 use super::super::auth::Tenant;
+use super::super::deadline::RpcCancel;
 use super::super::metrics;
 use super::super::parse;
 use super::super::reply;
@@ -15,6 +16,7 @@ use std::sync::Arc;
 use std::time::Instant;
 use tokio_stream::{Stream, StreamExt};
 use tonic::{Request, Response, Status, Streaming};
+use viswarp_engine::cancel::Cancel;
 use viswarp_engine::error::Input;
 use viswarp_engine::session::Mode;
 use viswarp_proto::v1 as pb;
@@ -60,20 +62,25 @@ pub(super) async fn warp_session(
         };
         if tx.send(Ok(msg)).await.is_ok() {
             while let Some(m) = inbound.next().await {
-                let reply =
-                    match m {
-                        Ok(pb::WarpSessionRequest {
-                            msg: Some(pb::warp_session_request::Msg::Frame(f)),
-                        }) => run_frame(&state, slot.clone(), f).await.map(|r| {
-                            pb::WarpSessionResponse {
+                let reply = match m {
+                    Ok(pb::WarpSessionRequest {
+                        msg: Some(pb::warp_session_request::Msg::Frame(f)),
+                    }) => {
+                        let frame = run_frame(&state, slot.clone(), f, RpcCancel::new());
+                        tokio::select! {
+                            r = frame => r.map(|r| pb::WarpSessionResponse {
                                 msg: Some(pb::warp_session_response::Msg::Result(r)),
-                            }
-                        }),
-                        Ok(_) => Err(Status::failed_precondition(
-                            "only the first message may be a config",
-                        )),
-                        Err(e) => Err(e),
-                    };
+                            }),
+                            // The client went away mid-frame: dropping the frame's future
+                            // cancels its work.
+                            _ = tx.closed() => break,
+                        }
+                    }
+                    Ok(_) => Err(Status::failed_precondition(
+                        "only the first message may be a config",
+                    )),
+                    Err(e) => Err(e),
+                };
                 let failed = reply.is_err();
                 if tx.send(reply).await.is_err() || failed {
                     break;
@@ -110,8 +117,9 @@ pub(super) fn open(
 /// Runs one frame of a session (blocking: the evaluations are CPU work). The frame is
 /// validated in full before it changes the session, so a rejected WarpStep frame leaves
 /// the session as it was.
-fn frame(slot: &SessionSlot, f: &pb::WarpFrame) -> Result<pb::WarpFrameResult> {
+fn frame(slot: &SessionSlot, f: &pb::WarpFrame, cancel: Cancel) -> Result<pb::WarpFrameResult> {
     let mut st = slot.lock()?;
+    st.session.set_cancel(cancel);
     st.last_used = Instant::now();
     let stored = st.scene.clone();
     let new_targets = if f.targets_set.is_empty() {
@@ -231,12 +239,17 @@ fn frame(slot: &SessionSlot, f: &pb::WarpFrame) -> Result<pb::WarpFrameResult> {
     })
 }
 
-/// [`frame`] on the blocking pool, bounded by the evaluation semaphore.
+/// [`frame`] on the blocking pool, bounded by the evaluation semaphores; its work stops
+/// when `cancel` does (its deadline, or this future dropped).
 pub(super) async fn run_frame(
     state: &Arc<State>,
     slot: Arc<SessionSlot>,
     f: pb::WarpFrame,
+    cancel: RpcCancel,
 ) -> Result<pb::WarpFrameResult, Status> {
     let tenant = slot.tenant.clone();
-    run_blocking(state, &tenant, move || frame(&slot, &f)).await?
+    let token = cancel.token();
+    let r = run_blocking(state, &tenant, move || frame(&slot, &f, token)).await?;
+    drop(cancel);
+    r
 }

@@ -2,6 +2,7 @@
 //! session from a config or continues one by id, runs at most one frame, and closes the
 //! session on request.
 use super::super::auth::Tenant;
+use super::super::deadline::RpcCancel;
 use super::super::state::State;
 use super::super::status::{invalid, Result};
 use super::session::{open, run_frame};
@@ -14,6 +15,7 @@ pub(super) async fn warp_step(
     request: Request<pb::WarpStepRequest>,
 ) -> Result<Response<pb::WarpStepResponse>> {
     let tenant = Tenant::of(&request);
+    let cancel = RpcCancel::of(&request);
     let req = request.into_inner();
     let (id, slot, started) = match &req.session {
         Some(pb::warp_step_request::Session::Config(c)) => {
@@ -26,7 +28,7 @@ pub(super) async fn warp_step(
         None => return Err(invalid("session", "set session_id or config")),
     };
     let result = match req.frame {
-        Some(f) => Some(run_frame(state, slot, f).await?),
+        Some(f) => Some(run_frame(state, slot, f, cancel).await?),
         None => None,
     };
     if req.close_session {
