@@ -55,6 +55,30 @@ pub struct ConnectOptions {
     /// A bearer token sent as `authorization: Bearer TOKEN` on every call (servers
     /// started with `--auth-token-file` require one).
     pub token: Option<String>,
+    /// TLS for an `https://` address: the CA to trust and, for mutual TLS, this
+    /// client's certificate.
+    pub tls: Option<ClientTls>,
+}
+
+/// How a client speaks TLS (PEM contents).
+#[derive(Clone, Default)]
+pub struct ClientTls {
+    /// The CA the server's certificate must chain to.
+    pub ca_pem: Option<Vec<u8>>,
+    /// This client's certificate chain and key, for servers that require them.
+    pub identity: Option<(Vec<u8>, Vec<u8>)>,
+    /// The name to check the server's certificate against (default: the address's host).
+    pub domain: Option<String>,
+}
+
+impl std::fmt::Debug for ClientTls {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ClientTls")
+            .field("ca", &self.ca_pem.is_some())
+            .field("identity", &self.identity.is_some())
+            .field("domain", &self.domain)
+            .finish()
+    }
 }
 
 impl Default for ConnectOptions {
@@ -68,6 +92,7 @@ impl Default for ConnectOptions {
             keep_alive_while_idle: true,
             retry: RetryPolicy::default(),
             token: None,
+            tls: None,
         }
     }
 }
@@ -126,6 +151,20 @@ impl Client {
             .tcp_nodelay(true);
         if let Some(interval) = options.keep_alive_interval {
             endpoint = endpoint.http2_keep_alive_interval(interval);
+        }
+        if let Some(t) = &options.tls {
+            use tonic::transport::{Certificate, ClientTlsConfig, Identity};
+            let mut tls = ClientTlsConfig::new();
+            if let Some(ca) = &t.ca_pem {
+                tls = tls.ca_certificate(Certificate::from_pem(ca));
+            }
+            if let Some((cert, key)) = &t.identity {
+                tls = tls.identity(Identity::from_pem(cert, key));
+            }
+            if let Some(d) = &t.domain {
+                tls = tls.domain_name(d.clone());
+            }
+            endpoint = endpoint.tls_config(tls)?;
         }
         let channel = options
             .retry

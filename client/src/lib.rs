@@ -60,8 +60,8 @@ pub use viswarp_proto::v1 as pb;
 pub use builders::*;
 pub use calls::ServingStatus;
 pub use connection::{
-    Client, ConnectOptions, CONNECT_TIMEOUT, DEFAULT_MAX_RPC_TIMEOUT, DEFAULT_REQUEST_TIMEOUT,
-    MAX_DECODE_BYTES,
+    Client, ClientTls, ConnectOptions, CONNECT_TIMEOUT, DEFAULT_MAX_RPC_TIMEOUT,
+    DEFAULT_REQUEST_TIMEOUT, MAX_DECODE_BYTES,
 };
 pub use error::{code_name, ClientError, Result};
 pub use retry::RetryPolicy;

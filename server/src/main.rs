@@ -12,6 +12,7 @@ use tracing_subscriber::EnvFilter;
 use viswarp_server::service::auth::TokenTable;
 use viswarp_server::service::quotas::QuotaTable;
 use viswarp_server::service::serve_with_metrics;
+use viswarp_server::service::TlsFiles;
 use viswarp_server::ServerConfig;
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -66,6 +67,15 @@ struct Args {
     /// tenant). Without it, a server with no token file listens on loopback only.
     #[arg(long)]
     allow_unauthenticated: bool,
+    /// Serve TLS with this certificate chain (PEM); needs --tls-key.
+    #[arg(long, env = "VISWARP_TLS_CERT", requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// The private key of --tls-cert (PEM).
+    #[arg(long, env = "VISWARP_TLS_KEY", requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+    /// Mutual TLS: refuse clients without a certificate from this CA (PEM).
+    #[arg(long, env = "VISWARP_TLS_CLIENT_CA", requires = "tls_cert")]
+    tls_client_ca: Option<PathBuf>,
     /// Per-tenant quotas, TOML (`[quotas]` for all, `[tenants.NAME]` to override one).
     #[arg(long, env = "VISWARP_CONFIG")]
     config: Option<PathBuf>,
@@ -114,6 +124,21 @@ async fn run(args: Args) -> anyhow::Result<()> {
             args.listen
         );
     }
+    let read = |flag: &str, p: &PathBuf| {
+        std::fs::read(p).with_context(|| format!("{flag} {}", p.display()))
+    };
+    let tls = match (&args.tls_cert, &args.tls_key) {
+        (Some(c), Some(k)) => Some(TlsFiles {
+            cert_pem: read("--tls-cert", c)?,
+            key_pem: read("--tls-key", k)?,
+            client_ca_pem: args
+                .tls_client_ca
+                .as_ref()
+                .map(|p| read("--tls-client-ca", p))
+                .transpose()?,
+        }),
+        _ => None,
+    };
     let quotas = match &args.config {
         Some(path) => {
             let text = std::fs::read_to_string(path)
@@ -145,6 +170,7 @@ async fn run(args: Args) -> anyhow::Result<()> {
         cors_origins: args.cors_origins.clone(),
         tokens,
         quotas,
+        tls,
     };
     let shutdown = async {
         let ctrl_c = tokio::signal::ctrl_c();

@@ -65,6 +65,26 @@ pub struct ServerConfig {
     pub tokens: Option<Arc<auth::TokenTable>>,
     /// Per-tenant quotas.
     pub quotas: quotas::QuotaTable,
+    /// Serve TLS (HTTP/2 over TLS 1.2/1.3, rustls) instead of plain text.
+    pub tls: Option<TlsFiles>,
+}
+
+/// PEM contents of the server's TLS identity, and the CA that client certificates must
+/// chain to for mutual TLS.
+#[derive(Clone)]
+pub struct TlsFiles {
+    pub cert_pem: Vec<u8>,
+    pub key_pem: Vec<u8>,
+    /// With it, a client without a certificate from this CA is refused at the handshake.
+    pub client_ca_pem: Option<Vec<u8>>,
+}
+
+impl std::fmt::Debug for TlsFiles {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TlsFiles")
+            .field("mutual", &self.client_ca_pem.is_some())
+            .finish_non_exhaustive()
+    }
 }
 
 impl Default for ServerConfig {
@@ -76,6 +96,7 @@ impl Default for ServerConfig {
             cors_origins: Vec::new(),
             tokens: None,
             quotas: quotas::QuotaTable::default(),
+            tls: None,
         }
     }
 }
@@ -234,7 +255,16 @@ pub async fn serve_with_metrics(
             .into_inner()
     });
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let router = tonic::transport::Server::builder()
+    let mut builder = tonic::transport::Server::builder();
+    if let Some(t) = &config.tls {
+        use tonic::transport::{Certificate, Identity, ServerTlsConfig};
+        let mut tls = ServerTlsConfig::new().identity(Identity::from_pem(&t.cert_pem, &t.key_pem));
+        if let Some(ca) = &t.client_ca_pem {
+            tls = tls.client_ca_root(Certificate::from_pem(ca));
+        }
+        builder = builder.tls_config(tls)?;
+    }
+    let router = builder
         // gRPC-Web clients (browsers, Unity WebGL) speak HTTP/1.1.
         .accept_http1(config.grpc_web)
         .layer(tower::util::option_layer(web))

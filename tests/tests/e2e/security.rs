@@ -214,3 +214,131 @@ fn without_tokens_a_public_address_is_refused() {
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("line 1"), "{err}");
 }
+
+/// A CA, a server certificate for `localhost` and a client certificate, all from rcgen.
+struct Pki {
+    ca: String,
+    server_cert: String,
+    server_key: String,
+    client_cert: String,
+    client_key: String,
+}
+
+fn pki() -> Pki {
+    use rcgen::{
+        BasicConstraints, CertificateParams, DnType, ExtendedKeyUsagePurpose, IsCa, KeyPair,
+    };
+    let ca_key = KeyPair::generate().unwrap();
+    let mut ca_params = CertificateParams::new(Vec::<String>::new()).unwrap();
+    ca_params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+    ca_params
+        .distinguished_name
+        .push(DnType::CommonName, "viswarp test CA");
+    let ca = ca_params.self_signed(&ca_key).unwrap();
+    let leaf = |names: Vec<String>, purpose| {
+        let key = KeyPair::generate().unwrap();
+        let mut p = CertificateParams::new(names).unwrap();
+        p.extended_key_usages = vec![purpose];
+        let cert = p.signed_by(&key, &ca, &ca_key).unwrap();
+        (cert.pem(), key.serialize_pem())
+    };
+    let (server_cert, server_key) = leaf(
+        vec!["localhost".into()],
+        ExtendedKeyUsagePurpose::ServerAuth,
+    );
+    let (client_cert, client_key) = leaf(
+        vec!["client.test".into()],
+        ExtendedKeyUsagePurpose::ClientAuth,
+    );
+    Pki {
+        ca: ca.pem(),
+        server_cert,
+        server_key,
+        client_cert,
+        client_key,
+    }
+}
+
+async fn tls_client(
+    port: &str,
+    pki: &Pki,
+    with_identity: bool,
+) -> Result<viswarp_client::Client, ClientError> {
+    use viswarp_client::{Client, ClientTls, ConnectOptions, RetryPolicy};
+    Client::connect_with(
+        &format!("https://localhost:{port}"),
+        ConnectOptions {
+            tls: Some(ClientTls {
+                ca_pem: Some(pki.ca.clone().into_bytes()),
+                identity: with_identity.then(|| {
+                    (
+                        pki.client_cert.clone().into_bytes(),
+                        pki.client_key.clone().into_bytes(),
+                    )
+                }),
+                domain: Some("localhost".into()),
+            }),
+            retry: RetryPolicy::none(),
+            ..ConnectOptions::default()
+        },
+    )
+    .await
+}
+
+#[test]
+fn tls_and_mutual_tls() {
+    let pki = pki();
+    let files = [
+        tempfile_path::write(&pki.server_cert),
+        tempfile_path::write(&pki.server_key),
+        tempfile_path::write(&pki.ca),
+    ];
+    let p = |k: usize| files[k].0.to_str().unwrap().to_owned();
+    let port = |s: &ServerProcess| s.addr.rsplit(':').next().unwrap().to_owned();
+
+    // TLS: a client that trusts the CA is served; a plain-text one is not.
+    let server = ServerProcess::start_with(&["--tls-cert", &p(0), "--tls-key", &p(1)]).unwrap();
+    rt().block_on(async {
+        let client = tls_client(&port(&server), &pki, false).await.unwrap();
+        assert_eq!(client.list_builtins().await.unwrap().scenes.len(), 6);
+        let plain = viswarp_client::Client::connect_with(
+            &server.addr,
+            viswarp_client::ConnectOptions {
+                retry: viswarp_client::RetryPolicy::none(),
+                connect_timeout: std::time::Duration::from_secs(3),
+                ..Default::default()
+            },
+        )
+        .await;
+        let refused = match plain {
+            Err(_) => true,
+            Ok(c) => c.list_builtins().await.is_err(),
+        };
+        assert!(refused, "plain text against a TLS port must fail");
+    });
+    drop(server);
+
+    // Mutual TLS: without a client certificate from the CA the handshake is refused.
+    let server = ServerProcess::start_with(&[
+        "--tls-cert",
+        &p(0),
+        "--tls-key",
+        &p(1),
+        "--tls-client-ca",
+        &p(2),
+    ])
+    .unwrap();
+    rt().block_on(async {
+        let anonymous = match tls_client(&port(&server), &pki, false).await {
+            Err(e) => Err(e),
+            Ok(c) => c.list_builtins().await.map(|_| ()),
+        };
+        assert!(anonymous.is_err(), "no client certificate: refused");
+        println!(
+            "mTLS without a client certificate: {}",
+            anonymous.unwrap_err()
+        );
+        let client = tls_client(&port(&server), &pki, true).await.unwrap();
+        assert_eq!(client.list_builtins().await.unwrap().scenes.len(), 6);
+    });
+}
