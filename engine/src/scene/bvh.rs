@@ -31,6 +31,10 @@ use glam::{DQuat, Quat, Vec3};
 pub const MAX_JOINTS: usize = 1024;
 /// Most frames a file may declare.
 pub const MAX_FRAMES: usize = 1_000_000;
+/// Most values (frames × channels) in one file.
+pub const MAX_FRAME_VALUES: usize = 50_000_000;
+/// Longest joint name, bytes.
+pub const MAX_NAME_BYTES: usize = 128;
 /// Metres per CMU mocap length unit: `(1 / 0.45) inch` (CMU FAQ), ≈ 5.64 cm.
 pub const CMU_UNIT_M: f32 = 0.0254 / 0.45;
 
@@ -365,6 +369,14 @@ pub fn parse_bvh(text: &str) -> Result<BvhMotion> {
             format!("Frames: {frame_count} exceeds the limit of {MAX_FRAMES} frames"),
         ));
     }
+    if frame_count.saturating_mul(row_len) > MAX_FRAME_VALUES {
+        return Err(err(
+            frames_line,
+            format!(
+                "Frames: {frame_count} × {row_len} channels exceeds the limit of {MAX_FRAME_VALUES} values"
+            ),
+        ));
+    }
     let (time_line, rest) = header_line(
         &mut lines,
         "frame time",
@@ -516,6 +528,15 @@ impl Hierarchy {
             return Err(err(no, format!("more than {MAX_JOINTS} joints")));
         }
         let name = toks[i + 1..end].join(" ");
+        if name.len() > MAX_NAME_BYTES {
+            return Err(err(
+                no,
+                format!(
+                    "a joint name of {} bytes: at most {MAX_NAME_BYTES}",
+                    name.len()
+                ),
+            ));
+        }
         let idx = self.names.len();
         self.names.push(name.clone());
         self.parents.push(parent);

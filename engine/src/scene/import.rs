@@ -11,6 +11,15 @@ use glam::{Mat4, Quat, Vec3};
 use gltf::accessor::{DataType, Dimensions};
 use std::sync::Arc;
 
+/// Most nodes (joints) in one imported glTF.
+pub const MAX_IMPORT_JOINTS: usize = 1024;
+/// Longest node, mesh, material, animation or light name inside an asset, bytes.
+pub const MAX_IMPORT_NAME_BYTES: usize = 128;
+/// Most triangles in one asset after instancing (a mesh used by n nodes counts n times).
+pub const MAX_IMPORT_TRIANGLES: usize = 1_000_000;
+/// Most pixels of one texture (its header is read before any pixel is decoded).
+pub const MAX_TEXTURE_PIXELS: u64 = 4096 * 4096;
+
 /// How a mesh instance follows the skeleton.
 #[derive(Clone, Debug)]
 pub enum Binding {
@@ -217,6 +226,33 @@ fn precheck(bytes: &[u8]) -> Result<()> {
             )));
         }
     }
+    for (i, image) in root.images.iter().enumerate() {
+        let Some(view) = image
+            .buffer_view
+            .and_then(|v| root.buffer_views.get(v.value()))
+        else {
+            continue;
+        };
+        let start = view.byte_offset.map_or(0, |o| o.0) as usize;
+        let end = start.saturating_add(view.byte_length.0 as usize);
+        let bytes = match (view.buffer.value(), gltf.blob.as_deref()) {
+            (0, Some(blob)) => blob.get(start.min(blob.len())..end.min(blob.len())),
+            _ => None,
+        };
+        if let Some(bytes) = bytes {
+            let dims = image::ImageReader::new(std::io::Cursor::new(bytes))
+                .with_guessed_format()
+                .ok()
+                .and_then(|r| r.into_dimensions().ok());
+            if let Some((w, h)) = dims {
+                if w as u64 * h as u64 > MAX_TEXTURE_PIXELS {
+                    return Err(import_err(format!(
+                        "image {i} is {w}×{h}: textures hold at most {MAX_TEXTURE_PIXELS} pixels (4096²)"
+                    )));
+                }
+            }
+        }
+    }
     for (i, view) in root.buffer_views.iter().enumerate() {
         let Some(buffer) = root.buffers.get(view.buffer.value()) else {
             continue; // validation reports the index
@@ -340,9 +376,22 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
         .or_else(|| doc.scenes().next())
         .ok_or_else(|| import_err("the file has no scene"))?;
     let (skeleton, joint_of_node) = read_skeleton(&doc, &scene)?;
+    if let Some(long) = doc
+        .meshes()
+        .filter_map(|m| m.name())
+        .chain(doc.materials().filter_map(|m| m.name()))
+        .chain(doc.animations().filter_map(|a| a.name()))
+        .find(|n| n.len() > MAX_IMPORT_NAME_BYTES)
+    {
+        return Err(import_err(format!(
+            "a name of {} bytes: names inside an asset are at most {MAX_IMPORT_NAME_BYTES} bytes",
+            long.len()
+        )));
+    }
     let (inverse_bind, mut skin_joints) =
         read_skins(&doc, &buffers, &joint_of_node, skeleton.len())?;
     let mut meshes = Vec::new();
+    let mut triangles = 0usize;
     for node in doc.nodes() {
         let Some(mesh) = node.mesh() else { continue };
         let j = joint_of_node[node.index()];
@@ -360,6 +409,13 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
             let mut m = read_primitive(&mesh, &prim, &buffers, &images, skin_map.as_deref(), j)?;
             m.node_name = skeleton.names[j].clone();
             m.extras_part = extras_part.clone();
+            triangles += m.triangles.len();
+            if triangles > MAX_IMPORT_TRIANGLES {
+                return Err(import_err(format!(
+                    "more than {MAX_IMPORT_TRIANGLES} triangles after instancing (mesh '{}' on node '{}')",
+                    m.mesh_name, m.node_name
+                )));
+            }
             meshes.push(m);
         }
     }
@@ -412,6 +468,17 @@ fn read_skeleton(doc: &gltf::Document, scene: &gltf::Scene) -> Result<(Skeleton,
             )));
         }
         let j = skeleton.len();
+        if j >= MAX_IMPORT_JOINTS {
+            return Err(import_err(format!(
+                "more than {MAX_IMPORT_JOINTS} nodes in the scene"
+            )));
+        }
+        if node.name().is_some_and(|n| n.len() > MAX_IMPORT_NAME_BYTES) {
+            return Err(import_err(format!(
+                "node {}: its name has more than {MAX_IMPORT_NAME_BYTES} bytes",
+                node.index()
+            )));
+        }
         joint_of_node[node.index()] = j;
         skeleton.names.push(
             node.name()

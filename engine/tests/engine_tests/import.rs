@@ -129,3 +129,65 @@ fn cesium_man_base_colour_texture_is_read() {
     assert!(mean > 0.01 && mean < 1.0);
     assert_eq!(tex.uvs.len(), ch.meshes[0].vertex_count());
 }
+
+/// Amplification limits: what a small file could make the server hold or compute.
+#[test]
+fn import_limits_joints_names_and_frames() {
+    use serde_json::json;
+    use viswarp_engine::scene::import::{import_gltf, MAX_IMPORT_JOINTS, MAX_IMPORT_NAME_BYTES};
+    // A glTF of 1025 bare nodes (a few KB) is refused: joints ≤ 1024.
+    let gltf = |nodes: usize, name: &str| {
+        let ns: Vec<_> = (0..nodes)
+            .map(|i| json!({"name": format!("{name}{i}")}))
+            .collect();
+        let doc = json!({
+            "asset": {"version": "2.0"},
+            "scene": 0,
+            "scenes": [{"nodes": (0..nodes).collect::<Vec<_>>()}],
+            "nodes": ns,
+        });
+        serde_json::to_vec(&doc).unwrap()
+    };
+    assert!(import_gltf(&gltf(MAX_IMPORT_JOINTS, "n")).is_ok());
+    let e = import_gltf(&gltf(MAX_IMPORT_JOINTS + 1, "n"))
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("1024"), "{e}");
+    // A node name over 128 bytes is refused.
+    let long = "x".repeat(MAX_IMPORT_NAME_BYTES + 1);
+    let e = import_gltf(&gltf(1, &long)).err().unwrap().to_string();
+    assert!(e.contains("128 bytes"), "{e}");
+
+    // BVH: a 200-byte joint name, and frames × channels over the limit (9 joints × 6
+    // channels × 999 999 frames declared; no frame row is needed to refuse it).
+    let bvh = |name: &str, joints: usize, frames: usize| {
+        let ch = "CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation Yrotation";
+        let mut t = format!("HIERARCHY\nROOT {name}\n{{\nOFFSET 0 0 0\n{ch}\n");
+        for k in 1..joints {
+            t += &format!("JOINT j{k}\n{{\nOFFSET 0 1 0\n{ch}\n");
+        }
+        t += "End Site\n{\nOFFSET 0 1 0\n}\n";
+        t += &"}\n".repeat(joints);
+        t + &format!("MOTION\nFrames: {frames}\nFrame Time: 0.0333\n")
+    };
+    let bvh_import = |text: String| {
+        import_asset_with(
+            "a.bvh",
+            text.as_bytes(),
+            false,
+            AssetFormat::Bvh,
+            ImportOptions::default(),
+        )
+        .err()
+        .map(|e| e.to_string())
+    };
+    let e = bvh_import(bvh(&"j".repeat(200), 1, 0)).unwrap();
+    assert!(e.contains("joint name of 200 bytes"), "{e}");
+    let e = bvh_import(bvh("hips", 9, 999_999)).unwrap();
+    assert!(e.contains("channels exceeds the limit"), "{e}");
+    assert!(
+        bvh_import(bvh("hips", 9, 0)).is_none(),
+        "the same hierarchy with no frames imports"
+    );
+}

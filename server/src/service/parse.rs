@@ -17,6 +17,11 @@ pub const MAX_FEATURES: usize = 64;
 pub const MAX_PARTS_PER_FEATURE: usize = 64;
 pub const MAX_JOINT_ROTATIONS: usize = 256;
 pub const MAX_NAME_BYTES: usize = 128;
+/// Transform scales in requests: each component's magnitude in `[MIN_SCALE, MAX_SCALE]`.
+pub const MIN_SCALE: f32 = 1e-4;
+pub const MAX_SCALE: f32 = 1e4;
+/// Transform translations in requests: each component within ±this, metres.
+pub const MAX_TRANSLATION_M: f32 = 1e5;
 
 pub fn name_field(value: &str, field: &str) -> Result<()> {
     if value.len() > MAX_NAME_BYTES {
@@ -269,10 +274,18 @@ pub fn transform(t: &pb::Transform, field: &str) -> Result<Transform> {
         None => Quat::IDENTITY,
     };
     let scale = vec3(t.scale.as_ref(), &format!("{field}.scale"))?.unwrap_or(Vec3::ONE);
-    if scale.abs().min_element() < 1e-6 {
+    if !(MIN_SCALE..=MAX_SCALE).contains(&scale.abs().min_element())
+        || scale.abs().max_element() > MAX_SCALE
+    {
         return Err(invalid(
             format!("{field}.scale"),
-            "components must be non-zero",
+            format!("components must have magnitudes in [{MIN_SCALE}, {MAX_SCALE}]"),
+        ));
+    }
+    if translation.abs().max_element() > MAX_TRANSLATION_M {
+        return Err(invalid(
+            format!("{field}.translation"),
+            format!("components must be within ±{MAX_TRANSLATION_M} m"),
         ));
     }
     Ok(Transform {

@@ -49,11 +49,13 @@ pub(super) async fn render(
                     format!("unknown render layer {l}"),
                 ))
             }
-            Ok(layer) => {
-                if !layers.contains(&layer) {
-                    layers.push(layer)
-                }
+            Ok(layer) if layers.contains(&layer) => {
+                return Err(invalid(
+                    format!("layers[{k}]"),
+                    format!("{} is listed twice", layer.as_str_name()),
+                ))
             }
+            Ok(layer) => layers.push(layer),
         }
     }
     if layers.is_empty() {

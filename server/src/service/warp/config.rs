@@ -95,10 +95,15 @@ fn units(scene: &Scene, specs: &[pb::WarpUnitSpec]) -> Result<Vec<WarpUnit>> {
                             )
                         })
                         .collect();
-                    let frame = if c.frame == pb::AxisFrame::Anatomical as i32 {
-                        AxisFrame::Anatomical
-                    } else {
-                        AxisFrame::JointLocal
+                    let frame = match pb::AxisFrame::try_from(c.frame) {
+                        Ok(pb::AxisFrame::Anatomical) => AxisFrame::Anatomical,
+                        Ok(_) => AxisFrame::JointLocal,
+                        Err(_) => {
+                            return Err(invalid(
+                                format!("{f}.custom.frame"),
+                                format!("unknown axis frame {}", c.frame),
+                            ))
+                        }
                     };
                     custom_unit(
                         skel,
