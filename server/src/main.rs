@@ -76,6 +76,13 @@ struct Args {
     /// Mutual TLS: refuse clients without a certificate from this CA (PEM).
     #[arg(long, env = "VISWARP_TLS_CLIENT_CA", requires = "tls_cert")]
     tls_client_ca: Option<PathBuf>,
+    /// Where uploaded assets and scenes are kept (created if absent); they survive a
+    /// restart, `kill -9` included.
+    #[arg(long, env = "VISWARP_DATA_DIR", default_value = "viswarp-data")]
+    data_dir: PathBuf,
+    /// Keep assets and scenes in memory only (gone when the process ends).
+    #[arg(long, conflicts_with = "data_dir")]
+    ephemeral: bool,
     /// Per-tenant quotas, TOML (`[quotas]` for all, `[tenants.NAME]` to override one).
     #[arg(long, env = "VISWARP_CONFIG")]
     config: Option<PathBuf>,
@@ -171,6 +178,7 @@ async fn run(args: Args) -> anyhow::Result<()> {
         tokens,
         quotas,
         tls,
+        data_dir: (!args.ephemeral).then(|| args.data_dir.clone()),
     };
     let shutdown = async {
         let ctrl_c = tokio::signal::ctrl_c();

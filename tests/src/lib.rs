@@ -114,8 +114,11 @@ impl ServerProcess {
     /// `["--metrics-listen", "127.0.0.1:0", "--grpc-web"]`.
     pub fn start_with(extra: &[&str]) -> anyhow::Result<ServerProcess> {
         let bin = server_binary()?;
+        // Tests run in memory unless they give a data directory.
+        let ephemeral = (!extra.contains(&"--data-dir")).then_some("--ephemeral");
         let mut child = Command::new(&bin)
             .args(["--listen", "127.0.0.1:0", "--log", "warn"])
+            .args(ephemeral)
             .args(extra)
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
@@ -159,6 +162,12 @@ impl ServerProcess {
 
     /// Sends SIGTERM (graceful shutdown), as an orchestrator stopping the server would.
     #[cfg(unix)]
+    /// `kill -9`: the process gets no chance to clean up.
+    pub fn kill_hard(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+
     pub fn terminate(&self) -> anyhow::Result<()> {
         let pid = libc::pid_t::try_from(self.child.id()).context("pid out of range")?;
         // SAFETY: kill(2) on our own child's pid; no memory is involved.
@@ -220,7 +229,7 @@ impl ServerProcess {
     pub fn start_on(addr: &str) -> anyhow::Result<ServerProcess> {
         let bin = server_binary()?;
         let mut child = Command::new(&bin)
-            .args(["--listen", addr, "--log", "warn"])
+            .args(["--listen", addr, "--log", "warn", "--ephemeral"])
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())

@@ -115,6 +115,8 @@ impl TokenTable {
                 return Err(bad("expected `TENANT TOKEN` or `TENANT sha256:HEX`".into()));
             };
             if name.len() > MAX_TENANT_NAME
+                || name == "."
+                || name == ".."
                 || !name
                     .bytes()
                     .all(|b| b.is_ascii_alphanumeric() || b"_.-".contains(&b))

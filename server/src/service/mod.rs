@@ -23,6 +23,7 @@ pub mod rpc_layer;
 mod scenes;
 mod state;
 mod status;
+pub mod store;
 mod warp;
 
 pub use state::State;
@@ -67,6 +68,9 @@ pub struct ServerConfig {
     pub quotas: quotas::QuotaTable,
     /// Serve TLS (HTTP/2 over TLS 1.2/1.3, rustls) instead of plain text.
     pub tls: Option<TlsFiles>,
+    /// Keep uploaded assets and scenes here (restored at start-up); `None`: in memory
+    /// only, gone when the process ends.
+    pub data_dir: Option<std::path::PathBuf>,
 }
 
 /// PEM contents of the server's TLS identity, and the CA that client certificates must
@@ -97,6 +101,7 @@ impl Default for ServerConfig {
             tokens: None,
             quotas: quotas::QuotaTable::default(),
             tls: None,
+            data_dir: None,
         }
     }
 }
@@ -159,6 +164,12 @@ pub enum ServeError {
     /// The built-in assets and scenes did not load.
     #[error("loading the built-in scenes: {0}")]
     Builtins(#[from] viswarp_engine::error::EngineError),
+    /// The data directory could not be opened or read.
+    #[error("data directory {dir}: {source}")]
+    Store { dir: String, source: std::io::Error },
+    /// A stored scene or asset could not be restored.
+    #[error("restoring the data directory: {0}")]
+    Restore(String),
     /// The task loading them died.
     #[error("the built-in loader task failed: {0}")]
     Loader(#[from] tokio::task::JoinError),
@@ -168,6 +179,58 @@ pub enum ServeError {
     /// The transport failed (accepting or serving connections).
     #[error("gRPC transport: {0}")]
     Transport(#[from] tonic::transport::Error),
+}
+
+/// Re-imports every stored asset and replays every stored scene's requests, tenant by
+/// tenant. An asset whose bytes no longer match their hash is skipped with a warning; a
+/// scene whose requests no longer replay is an error (the server does not start on a
+/// store it cannot read in full).
+fn restore(state: &State) -> Result<(), ServeError> {
+    let Some(store) = state.store() else {
+        return Ok(());
+    };
+    let store::Loaded { tenants, skipped } = store.load().map_err(|source| ServeError::Store {
+        dir: store.root().display().to_string(),
+        source,
+    })?;
+    for s in skipped {
+        tracing::warn!(what = %s, "stored item skipped");
+    }
+    let (mut assets, mut scenes) = (0, 0);
+    for (tenant, records) in tenants {
+        for (meta, bytes) in records.assets {
+            let format = meta.format().ok_or_else(|| {
+                ServeError::Restore(format!("asset {}: format {}", meta.sha256, meta.format))
+            })?;
+            let record = viswarp_engine::scene::library::import_asset_with(
+                &meta.name,
+                &bytes,
+                false,
+                format,
+                meta.options(),
+            )
+            .map_err(|e| ServeError::Restore(format!("asset {}: {e}", meta.sha256)))?;
+            state
+                .insert_asset(&tenant, record, meta, &bytes)
+                .map_err(|e| ServeError::Restore(e.message().to_owned()))?;
+            assets += 1;
+        }
+        for stored in records.scenes {
+            let spec = stored
+                .resolve(|id| state.asset(&tenant, id))
+                .map_err(ServeError::Restore)?;
+            let scene = viswarp_engine::scene::Scene::build(spec)
+                .map_err(|e| ServeError::Restore(format!("scene '{}': {e}", stored.id)))?;
+            state
+                .insert_scene(&tenant, Arc::new(scene), Some(stored.created_ns))
+                .map_err(|e| ServeError::Restore(e.message().to_owned()))?;
+            scenes += 1;
+        }
+    }
+    if assets + scenes > 0 {
+        tracing::info!(assets, scenes, "restored from the data directory");
+    }
+    Ok(())
 }
 
 /// Runs CPU-bound work for `tenant` off the async runtime, bounded by the tenant's and
@@ -200,9 +263,21 @@ pub async fn serve_with_metrics(
     let t0 = std::time::Instant::now();
     let max_evaluations = config.max_concurrent_evaluations;
     let quota_table = config.quotas.clone();
+    let data_dir = config.data_dir.clone();
     let state = Arc::new(
-        tokio::task::spawn_blocking(move || State::with_builtins(max_evaluations, quota_table))
-            .await??,
+        tokio::task::spawn_blocking(move || {
+            let store = match &data_dir {
+                Some(d) => Some(store::Store::open(d).map_err(|source| ServeError::Store {
+                    dir: d.display().to_string(),
+                    source,
+                })?),
+                None => None,
+            };
+            let state = State::with_builtins(max_evaluations, quota_table, store)?;
+            restore(&state)?;
+            Ok::<_, ServeError>(state)
+        })
+        .await??,
     );
     tracing::info!(
         scenes = state.builtin_scene_count(),

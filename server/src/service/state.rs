@@ -8,6 +8,7 @@ use super::auth::{random_session_id, Tenant};
 use super::parse::ResolvedFeature;
 use super::quotas::{QuotaTable, Quotas};
 use super::status::{invalid, not_found, Result};
+use super::store::{AssetMeta, Store, StoredScene};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard, PoisonError, RwLock};
@@ -130,7 +131,25 @@ fn lock<T>(l: &Mutex<T>) -> MutexGuard<'_, T> {
 #[derive(Default)]
 struct TenantData {
     assets: AssetLibrary,
+    /// How each asset was uploaded (its id → metadata).
+    asset_meta: HashMap<String, AssetMeta>,
     scenes: Vec<Arc<Scene>>,
+    /// When each scene was created (ns since the epoch): its place in listings after a
+    /// restart.
+    scene_created: HashMap<String, u128>,
+}
+
+fn now_ns() -> u128 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_nanos())
+}
+
+fn unstored(e: std::io::Error) -> Status {
+    tracing::error!(error = %e, "the data directory refused a write");
+    Status::unavailable(format!(
+        "could not store the change (data directory: {e}); retry"
+    ))
 }
 
 pub struct State {
@@ -146,6 +165,8 @@ pub struct State {
     sessions: Mutex<HashMap<String, Arc<SessionSlot>>>,
     /// One permit per byte of upload in flight.
     upload_budget: Arc<Semaphore>,
+    /// Where acknowledged assets and scenes are kept; `None`: in memory only.
+    store: Option<Store>,
 }
 
 impl State {
@@ -153,6 +174,7 @@ impl State {
     pub fn with_builtins(
         max_concurrent_evaluations: usize,
         quotas: QuotaTable,
+        store: Option<Store>,
     ) -> Result<State, EngineError> {
         let (lib, scenes) = AssetLibrary::with_builtins()?;
         Ok(State {
@@ -165,7 +187,12 @@ impl State {
             next_scene_id: AtomicU64::new(0),
             sessions: Mutex::new(HashMap::new()),
             upload_budget: Arc::new(Semaphore::new(MAX_INFLIGHT_UPLOAD_BYTES)),
+            store,
         })
+    }
+
+    pub fn store(&self) -> Option<&Store> {
+        self.store.as_ref()
     }
 
     /// Counts `n` received upload bytes against the server's in-flight budget until the
@@ -246,18 +273,29 @@ impl State {
         &self.builtin_assets.assets
     }
 
-    /// Stores an imported asset for `tenant` within its quotas; `true` when the tenant
-    /// already held these bytes.
-    pub fn insert_asset(
+    /// `Ok(Some(existing))` when `tenant` already holds these bytes uploaded the same
+    /// way; FAILED_PRECONDITION when it holds them with another format or other import
+    /// options; otherwise whether the quotas leave room.
+    fn check_asset(
         &self,
-        tenant: &Tenant,
-        record: AssetRecord,
-    ) -> Result<(Arc<AssetRecord>, bool)> {
-        let q = self.quotas_of(tenant);
-        let mut map = write(&self.tenants);
-        let t = map.entry(tenant.clone()).or_default();
-        if let Some(existing) = t.assets.get(&record.id) {
-            return Ok((existing.clone(), true));
+        t: &TenantData,
+        q: &Quotas,
+        id: &str,
+        size: u64,
+        meta: &AssetMeta,
+    ) -> Result<Option<Arc<AssetRecord>>> {
+        if let Some(existing) = t.assets.get(id) {
+            return match t.asset_meta.get(id) {
+                Some(m) if m.format != meta.format || m.options() != meta.options() => {
+                    Err(Status::failed_precondition(format!(
+                        "asset '{id}' holds these bytes imported as {} with other import \
+                         options (unit_scale_m {:?}, z_up {}); delete it first to import \
+                         them another way",
+                        m.format, m.unit_scale_m, m.z_up
+                    )))
+                }
+                _ => Ok(Some(existing.clone())),
+            };
         }
         if t.assets.assets.len() >= q.assets {
             return Err(Status::resource_exhausted(format!(
@@ -266,13 +304,64 @@ impl State {
             )));
         }
         let held: u64 = t.assets.assets.iter().map(|a| a.size_bytes).sum();
-        if held + record.size_bytes > q.stored_bytes {
+        if held + size > q.stored_bytes {
             return Err(Status::resource_exhausted(format!(
-                "quota: {} stored bytes per tenant; {held} held, this asset has {}",
-                q.stored_bytes, record.size_bytes
+                "quota: {} stored bytes per tenant; {held} held, this asset has {size}",
+                q.stored_bytes
             )));
         }
-        Ok((t.assets.insert(record), false))
+        Ok(None)
+    }
+
+    /// Before importing: an asset `tenant` already holds the same way (`Some`), or an
+    /// error when it may not add these bytes.
+    pub fn existing_asset(
+        &self,
+        tenant: &Tenant,
+        id: &str,
+        size: u64,
+        meta: &AssetMeta,
+    ) -> Result<Option<Arc<AssetRecord>>> {
+        let q = self.quotas_of(tenant);
+        let map = read(&self.tenants);
+        let empty = TenantData::default();
+        self.check_asset(map.get(tenant).unwrap_or(&empty), &q, id, size, meta)
+    }
+
+    /// Stores an imported asset for `tenant` within its quotas — on disk first (the
+    /// acknowledgement follows the fsync), then in memory; `true` when the tenant already
+    /// held these bytes the same way.
+    pub fn insert_asset(
+        &self,
+        tenant: &Tenant,
+        record: AssetRecord,
+        meta: AssetMeta,
+        bytes: &[u8],
+    ) -> Result<(Arc<AssetRecord>, bool)> {
+        let q = self.quotas_of(tenant);
+        if let Some(existing) = self.existing_asset(tenant, &record.id, record.size_bytes, &meta)? {
+            return Ok((existing, true));
+        }
+        // The write runs without the lock (a 64 MiB fsync must not stall every lookup);
+        // content-addressed files make a repeated write harmless.
+        if let Some(store) = &self.store {
+            store.put_asset(tenant, &meta, bytes).map_err(unstored)?;
+        }
+        let mut map = write(&self.tenants);
+        let t = map.entry(tenant.clone()).or_default();
+        match self.check_asset(t, &q, &record.id, record.size_bytes, &meta) {
+            Ok(Some(existing)) => Ok((existing, true)),
+            Ok(None) => {
+                t.asset_meta.insert(record.id.clone(), meta);
+                Ok((t.assets.insert(record), false))
+            }
+            Err(e) => {
+                if let Some(store) = &self.store {
+                    let _ = store.remove_asset(tenant, &meta.sha256);
+                }
+                Err(e)
+            }
+        }
     }
 
     /// Removes one of `tenant`'s assets that none of its scenes uses.
@@ -306,7 +395,13 @@ impl State {
                 users.join(", ")
             )));
         }
+        if let Some(store) = &self.store {
+            store
+                .remove_asset(tenant, &record.sha256)
+                .map_err(unstored)?;
+        }
         t.assets.assets.retain(|a| a.id != record.id);
+        t.asset_meta.remove(&record.id);
         Ok(())
     }
 
@@ -378,8 +473,13 @@ impl State {
     }
 
     /// Stores a newly built scene for `tenant`, checking quota and id again (the build
-    /// ran without a lock).
-    pub fn insert_scene(&self, tenant: &Tenant, scene: Arc<Scene>) -> Result<()> {
+    /// ran without a lock), with the request that made it (on disk first).
+    pub fn insert_scene(
+        &self,
+        tenant: &Tenant,
+        scene: Arc<Scene>,
+        created_ns: Option<u128>,
+    ) -> Result<()> {
         let mut map = write(&self.tenants);
         let t = map.entry(tenant.clone()).or_default();
         self.check_scene_room(tenant, &t.scenes)?;
@@ -391,11 +491,19 @@ impl State {
                 shown(&scene.id)
             )));
         }
+        let created = created_ns.unwrap_or_else(now_ns);
+        if let Some(store) = &self.store {
+            store
+                .put_scene(tenant, &StoredScene::of(&scene.spec, created))
+                .map_err(unstored)?;
+        }
+        t.scene_created.insert(scene.id.clone(), created);
         t.scenes.push(scene);
         Ok(())
     }
 
-    /// Replaces `tenant`'s scene `scene.id` when it is still at revision `was`.
+    /// Replaces `tenant`'s scene `scene.id` when it is still at revision `was`, logging
+    /// the request (on disk first).
     pub fn replace_scene(&self, tenant: &Tenant, scene: Arc<Scene>, was: u64) -> Result<()> {
         let mut map = write(&self.tenants);
         let gone = || {
@@ -417,6 +525,16 @@ impl State {
                 slot.spec.revision
             )));
         }
+        let created = t
+            .scene_created
+            .get(&scene.id)
+            .copied()
+            .unwrap_or_else(now_ns);
+        if let Some(store) = &self.store {
+            store
+                .put_scene(tenant, &StoredScene::of(&scene.spec, created))
+                .map_err(unstored)?;
+        }
         *slot = scene;
         Ok(())
     }
@@ -430,11 +548,13 @@ impl State {
             )));
         }
         let mut map = write(&self.tenants);
-        let t = map.get_mut(tenant);
-        let before = t.as_ref().map_or(0, |t| t.scenes.len());
-        if let Some(t) = t {
-            t.scenes.retain(|s| s.id != id);
-            if t.scenes.len() < before {
+        if let Some(t) = map.get_mut(tenant) {
+            if t.scenes.iter().any(|s| s.id == id) {
+                if let Some(store) = &self.store {
+                    store.remove_scene(tenant, id).map_err(unstored)?;
+                }
+                t.scenes.retain(|s| s.id != id);
+                t.scene_created.remove(id);
                 return Ok(());
             }
         }

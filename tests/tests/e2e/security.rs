@@ -102,6 +102,26 @@ fn tenants_are_isolated_and_a_token_is_required() {
             .await
             .unwrap();
         let asset_id = up.asset.unwrap().id;
+        // The same bytes again: the same asset; imported another way: refused, not
+        // silently the first import.
+        let again = alice
+            .upload_asset("tablet.glb", pb::AssetFormat::Glb, tablet.clone())
+            .await
+            .unwrap();
+        assert!(again.already_existed);
+        let other = alice
+            .upload_asset_with(
+                "tablet.glb",
+                pb::AssetFormat::Glb,
+                &tablet,
+                Some(pb::ImportOptions {
+                    unit_scale_m: Some(2.0),
+                    ..Default::default()
+                }),
+            )
+            .await
+            .unwrap_err();
+        assert_eq!(code(&other), Some(Code::FailedPrecondition), "{other}");
 
         // Bob sees none of it: lists leave it out, lookups are NOT_FOUND, deletes too.
         let bob_scenes: Vec<String> = bob
@@ -340,5 +360,111 @@ fn tls_and_mutual_tls() {
         );
         let client = tls_client(&port(&server), &pki, true).await.unwrap();
         assert_eq!(client.list_builtins().await.unwrap().scenes.len(), 6);
+    });
+}
+
+/// A scratch directory removed on drop.
+struct TempDir(std::path::PathBuf);
+impl Drop for TempDir {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+#[test]
+fn acknowledged_assets_and_scenes_survive_kill_9() {
+    let dir = {
+        let mut b = [0u8; 8];
+        getrandom::fill(&mut b).unwrap();
+        let name: String = b.iter().map(|x| format!("{x:02x}")).collect();
+        TempDir(std::env::temp_dir().join(format!("viswarp-data-{name}")))
+    };
+    let data = dir.0.to_str().unwrap().to_owned();
+    let tokens = token_file();
+    let path = tokens.0.to_str().unwrap().to_owned();
+    let args = ["--auth-token-file", &path, "--data-dir", &data];
+    let tablet = viswarp_engine::scene::builtin::FILES
+        .iter()
+        .find(|f| f.name == "tablet.glb")
+        .unwrap()
+        .bytes
+        .to_vec();
+
+    let mut server = ServerProcess::start_with(&args).unwrap();
+    let (asset_id, revision) = rt().block_on(async {
+        let alice = server.client_with_token(ALICE).await.unwrap();
+        let up = alice
+            .upload_asset("tablet.glb", pb::AssetFormat::Glb, tablet.clone())
+            .await
+            .unwrap();
+        let asset_id = up.asset.unwrap().id;
+        alice
+            .create_scene(copy_scene("room", "show_tablet"))
+            .await
+            .unwrap();
+        let moved = alice
+            .update_scene(pb::UpdateSceneRequest {
+                scene_id: "room".into(),
+                changes: Some(pb::SceneChanges {
+                    perception: Some(pb::PerceptionSettings {
+                        lighting_enabled: true,
+                        ambient: 0.2,
+                        tau: 0.05,
+                    }),
+                    ..Default::default()
+                }),
+                ..Default::default()
+            })
+            .await
+            .unwrap();
+        // Bob's scene goes to his own directory.
+        let bob = server.client_with_token(BOB).await.unwrap();
+        bob.create_scene(copy_scene("bobs", "pillar"))
+            .await
+            .unwrap();
+        (asset_id, moved.revision)
+    });
+    assert_eq!(revision, 2);
+    // Every acknowledged change is on disk: kill -9, no shutdown, no flush.
+    server.kill_hard();
+    drop(server);
+
+    let server = ServerProcess::start_with(&args).unwrap();
+    rt().block_on(async {
+        let alice = server.client_with_token(ALICE).await.unwrap();
+        let asset = alice.get_asset(&asset_id).await.unwrap();
+        assert_eq!(asset.name, "tablet.glb");
+        let room = alice.get_scene("room").await.unwrap();
+        assert_eq!(room.revision, 2, "the update survived");
+        let p = room.scene.as_ref().unwrap().perception.unwrap();
+        assert_eq!((p.ambient, p.tau), (0.2, 0.05));
+        assert!(
+            alice.get_scene("bobs").await.is_err(),
+            "still isolated after a restart"
+        );
+        let bob = server.client_with_token(BOB).await.unwrap();
+        bob.get_scene("bobs").await.unwrap();
+        // The restored scene evaluates like any other.
+        let mut req = super::estimate_req("room", &["head"], &[pb::FeatureKind::Coverage]);
+        req.scene_id = "room".into();
+        alice.estimate_features(req).await.unwrap();
+        // Deleting is durable too.
+        alice.delete_scene("room").await.unwrap();
+        alice
+            .assets()
+            .delete_asset(alice.request(pb::DeleteAssetRequest {
+                asset_id: asset_id.clone(),
+            }))
+            .await
+            .unwrap();
+    });
+    drop(server);
+    let server = ServerProcess::start_with(&args).unwrap();
+    rt().block_on(async {
+        let alice = server.client_with_token(ALICE).await.unwrap();
+        let e = alice.get_scene("room").await.unwrap_err();
+        assert_eq!(code(&e), Some(Code::NotFound), "{e}");
+        let e = alice.get_asset(&asset_id).await.unwrap_err();
+        assert_eq!(code(&e), Some(Code::NotFound), "{e}");
     });
 }

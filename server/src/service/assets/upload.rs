@@ -6,6 +6,7 @@ use super::super::parse;
 use super::super::reply::asset_info;
 use super::super::state::State;
 use super::super::status::{engine_status, invalid, Fields, Result};
+use super::super::store::AssetMeta;
 use super::{MAX_ASSET_BYTES, MAX_CHUNK_BYTES, UPLOAD_STALL};
 use std::sync::Arc;
 use tokio_stream::StreamExt;
@@ -129,21 +130,26 @@ pub(super) async fn upload_asset(
             ));
         }
     }
-    if let Some(existing) = state.asset(&tenant, &format!("sha256:{sha}")) {
+    // De-duplication is keyed on the bytes *and* how they are imported.
+    let meta = AssetMeta::new(&header.name, format, options, &sha);
+    let id = format!("sha256:{sha}");
+    if let Some(existing) = state.existing_asset(&tenant, &id, bytes.len() as u64, &meta)? {
         return Ok(Response::new(pb::UploadAssetResponse {
             asset: Some(asset_info(&existing)),
             already_existed: true,
         }));
     }
     let name = header.name.clone();
-    let record = tokio::task::spawn_blocking(move || {
-        import_asset_with(&name, &bytes, false, format, options).map_err(|e| {
+    let st = state.clone();
+    let (rec, already) = tokio::task::spawn_blocking(move || {
+        let record = import_asset_with(&name, &bytes, false, format, options).map_err(|e| {
             engine_status(e, &Fields::new().at(Input::ImportOptions, "header.options"))
-        })
+        })?;
+        // Stored (fsynced) before it is acknowledged.
+        st.insert_asset(&tenant, record, meta, &bytes)
     })
     .await
     .map_err(|e| Status::internal(format!("import task failed: {e}")))??;
-    let (rec, already) = state.insert_asset(&tenant, record)?;
     Ok(Response::new(pb::UploadAssetResponse {
         asset: Some(asset_info(&rec)),
         already_existed: already,

@@ -176,6 +176,6 @@ fn create(state: &State, tenant: &Tenant, req: pb::CreateSceneRequest) -> Result
         Scene::build(spec)
             .map_err(|e| engine_status(e, &Fields::new().at(Input::Scene, "scene")))?,
     );
-    state.insert_scene(tenant, scene.clone())?;
+    state.insert_scene(tenant, scene.clone(), None)?;
     Ok(scene)
 }
