@@ -1002,8 +1002,9 @@ fn malformed_node_hierarchy() {
             n => Err(format!("{n} joints")),
         }),
     ));
-    // 100-level-deep chain (valid): each level lifts by 0.01, the mesh at the tip.
-    for depth in [100usize, 5000] {
+    // Deep chains (valid up to the 1024-node limit): each level lifts by 0.01, the mesh
+    // at the tip; 5000 levels are refused by the limit (no stack is at risk either way).
+    for depth in [100usize, 1024, 5000] {
         let mut d = Doc::empty();
         let pos = d.f32s(&[0., 0., 0., 1., 0., 0., 0., 1., 0.], "VEC3");
         d.json["meshes"] =
@@ -1020,6 +1021,14 @@ fn malformed_node_hierarchy() {
         }
         d.json["nodes"] = Value::Array(nodes);
         d.json["scenes"] = json!([{"nodes": [0]}]);
+        if depth > 1024 {
+            cases.push(gltf_case(
+                &format!("{depth}-level-deep node chain"),
+                &d,
+                err(&["more than 1024 nodes"]),
+            ));
+            continue;
+        }
         cases.push(gltf_case(
             &format!("{depth}-level-deep node chain"),
             &d,

@@ -14,6 +14,7 @@
 mod assets;
 pub mod auth;
 mod deadline;
+mod fair;
 pub mod metrics;
 mod parse;
 mod perception;
@@ -240,7 +241,7 @@ async fn run_blocking<T: Send + 'static>(
     tenant: &auth::Tenant,
     f: impl FnOnce() -> T + Send + 'static,
 ) -> Result<T, tonic::Status> {
-    let _permits = state.evaluation_permit(tenant).await?;
+    let _permit = state.evaluation_permit(tenant).await;
     tokio::task::spawn_blocking(f)
         .await
         .map_err(|e| tonic::Status::internal(format!("evaluation task failed: {e}")))

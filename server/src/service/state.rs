@@ -5,6 +5,7 @@
 //! Every lookup takes the [`Tenant`] it acts for: a tenant sees the built-ins and its own
 //! things, and another tenant's id is simply not found (existence is not leaked).
 use super::auth::{random_session_id, Tenant};
+use super::fair::{FairPermit, FairPermits};
 use super::parse::ResolvedFeature;
 use super::quotas::{QuotaTable, Quotas};
 use super::status::{invalid, not_found, Result};
@@ -156,9 +157,8 @@ pub struct State {
     builtin_assets: AssetLibrary,
     builtin_scenes: Vec<Arc<Scene>>,
     tenants: RwLock<HashMap<Tenant, TenantData>>,
-    /// Server-wide bound on evaluations running at once.
-    pub evaluations: Arc<Semaphore>,
-    tenant_evaluations: Mutex<HashMap<Tenant, Arc<Semaphore>>>,
+    /// The server's evaluation slots, shared round-robin between waiting tenants.
+    evaluations: FairPermits,
     pub quotas: QuotaTable,
     /// Counter behind generated `scene-<n>` ids.
     next_scene_id: AtomicU64,
@@ -181,8 +181,7 @@ impl State {
             builtin_assets: lib,
             builtin_scenes: scenes.into_iter().map(Arc::new).collect(),
             tenants: RwLock::new(HashMap::new()),
-            evaluations: Arc::new(Semaphore::new(max_concurrent_evaluations)),
-            tenant_evaluations: Mutex::new(HashMap::new()),
+            evaluations: FairPermits::new(max_concurrent_evaluations),
             quotas,
             next_scene_id: AtomicU64::new(0),
             sessions: Mutex::new(HashMap::new()),
@@ -223,29 +222,11 @@ impl State {
 
     // ---------------------------------------------------------------- evaluations
 
-    /// A permit to run one evaluation for `tenant`: the tenant's own bound first (so one
-    /// tenant cannot take every server-wide permit), then the server-wide one.
-    pub async fn evaluation_permit(
-        &self,
-        tenant: &Tenant,
-    ) -> Result<(OwnedSemaphorePermit, OwnedSemaphorePermit)> {
-        let own = {
-            let mut map = lock(&self.tenant_evaluations);
-            map.entry(tenant.clone())
-                .or_insert_with(|| {
-                    Arc::new(Semaphore::new(self.quotas_of(tenant).evaluations.max(1)))
-                })
-                .clone()
-        };
-        let closed = |_| Status::unavailable("server is shutting down");
-        let mine = own.acquire_owned().await.map_err(closed)?;
-        let all = self
-            .evaluations
-            .clone()
-            .acquire_owned()
-            .await
-            .map_err(closed)?;
-        Ok((mine, all))
+    /// A slot to run one evaluation for `tenant`: within its quota, handed out
+    /// round-robin between the tenants waiting.
+    pub async fn evaluation_permit(&self, tenant: &Tenant) -> FairPermit {
+        let cap = self.quotas_of(tenant).evaluations;
+        self.evaluations.acquire(tenant, cap).await
     }
 
     // ---------------------------------------------------------------- assets

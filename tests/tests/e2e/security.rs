@@ -468,3 +468,65 @@ fn acknowledged_assets_and_scenes_survive_kill_9() {
         assert_eq!(code(&e), Some(Code::NotFound), "{e}");
     });
 }
+
+#[test]
+fn requests_over_the_cost_caps_are_refused_naming_the_cap() {
+    let server = ServerProcess::start().unwrap();
+    rt().block_on(async {
+        let client = server.client().await.unwrap();
+        // 22 standard units × 16 iterations at 1024²: 46 × 16 × 1 048 576 pixel·evaluations.
+        let config = pb::WarpConfig {
+            scene_id: "pillar".into(),
+            targets: vec![super::maximize(&["hand_r"])],
+            controller: Some(pb::ControllerParams {
+                iterations_per_frame: Some(16),
+                ..Default::default()
+            }),
+            ..Default::default()
+        };
+        let frame = pb::WarpFrame {
+            camera: Some(viswarp_client::camera_look_at(
+                super::CAM_POS,
+                super::CAM_TARGET,
+                super::FOV,
+                1024,
+                1024,
+            )),
+            ..Default::default()
+        };
+        let e = client
+            .warp_step(pb::WarpStepRequest {
+                session: Some(pb::warp_step_request::Session::Config(config.clone())),
+                frame: Some(frame),
+                close_session: true,
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(code(&e), Some(Code::ResourceExhausted), "{e}");
+        assert!(e.to_string().contains("per-frame cap of 500000000"), "{e}");
+        // A whole clip is capped as well: 2 s at 240 Hz, 1024², one iteration.
+        let e = client
+            .warp_clip(pb::WarpClipRequest {
+                config: Some(pb::WarpConfig {
+                    controller: None,
+                    ..config
+                }),
+                clip: "wave_right".into(),
+                frame_rate_hz: 240.0,
+                camera_source: Some(pb::warp_clip_request::CameraSource::FixedCamera(
+                    viswarp_client::camera_look_at(
+                        super::CAM_POS,
+                        super::CAM_TARGET,
+                        super::FOV,
+                        1024,
+                        1024,
+                    ),
+                )),
+                ..Default::default()
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(code(&e), Some(Code::ResourceExhausted), "{e}");
+        assert!(e.to_string().contains("WarpClip cap"), "{e}");
+    });
+}

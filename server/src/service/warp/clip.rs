@@ -16,7 +16,7 @@ use super::config::{self, prepare, Prepared};
 use glam::Vec3;
 use std::sync::Arc;
 use std::time::Instant;
-use tonic::{Request, Response};
+use tonic::{Request, Response, Status};
 use viswarp_engine::cancel::Cancel;
 use viswarp_engine::error::Input;
 use viswarp_engine::rig::{Clip, MAX_KEY_RATE_HZ};
@@ -261,6 +261,11 @@ fn clip_plan(state: &State, tenant: &Tenant, req: &pb::WarpClipRequest) -> Resul
         }
         None => None,
     };
+    let pixels = match &camera {
+        Some(CameraPath::Fixed(c)) => c.pixel_count(),
+        Some(CameraPath::Track(t)) => t.keys()[0].camera.pixel_count(),
+        None => (super::super::DEFAULT_RASTER * super::super::DEFAULT_RASTER) as usize,
+    };
     if let Some(n) = req.iterations_per_frame {
         if !(1..=16).contains(&n) {
             return Err(invalid(
@@ -275,6 +280,17 @@ fn clip_plan(state: &State, tenant: &Tenant, req: &pb::WarpClipRequest) -> Resul
     }
     // Every frame reports s(m(t)).
     prepared.config.report_unwarped = true;
+    config::check_frame_cost(&prepared.config, pixels)?;
+    let per_frame = config::frame_cost(&prepared.config, pixels);
+    let total = per_frame.saturating_mul(times.len() as u64);
+    if total > config::MAX_CLIP_COST {
+        return Err(Status::resource_exhausted(format!(
+            "{} frames × {per_frame} pixel·evaluations each = {total}, over the WarpClip cap \
+             of {}: lower frame_rate_hz, shorten [start_s, end_s] or use a smaller raster",
+            times.len(),
+            config::MAX_CLIP_COST
+        )));
+    }
     let changes = parse::scene_changes(req.scene_changes.as_ref(), "scene_changes")?;
     Ok(ClipPlan {
         prepared,

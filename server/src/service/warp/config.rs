@@ -8,6 +8,7 @@ use super::super::status::{engine_status, invalid, Fields, Result};
 use glam::Vec3;
 use std::sync::Arc;
 use std::time::Duration;
+use tonic::Status;
 use viswarp_engine::control::{ControllerParams, Target, TargetKind};
 use viswarp_engine::error::Input;
 use viswarp_engine::rig::{
@@ -21,6 +22,34 @@ use viswarp_proto::v1 as pb;
 const DEFAULT_IDLE: Duration = Duration::from_secs(60);
 const MAX_TARGETS: usize = 64;
 const MAX_UNITS: usize = 22 + 64;
+
+/// Most pixel·evaluations one warp frame may cost: its raster's pixels × (2W + 2)
+/// evaluations × iterations (22 units × 10 iterations at 1024², or 86 units × 2 at
+/// 1024², fit).
+pub const MAX_FRAME_COST: u64 = 500_000_000;
+/// Most pixel·evaluations one WarpClip may cost, over all its frames.
+pub const MAX_CLIP_COST: u64 = 2_000_000_000;
+
+/// The estimated cost of one frame of `config` at `pixels` (pixel·evaluations).
+pub(super) fn frame_cost(config: &SessionConfig, pixels: usize) -> u64 {
+    let evaluations = 2 * config.units.len() as u64 + 2;
+    pixels as u64 * evaluations * config.params.iterations_per_frame.max(1) as u64
+}
+
+/// RESOURCE_EXHAUSTED when a frame would cost more than [`MAX_FRAME_COST`].
+pub(super) fn check_frame_cost(config: &SessionConfig, pixels: usize) -> Result<()> {
+    let cost = frame_cost(config, pixels);
+    if cost > MAX_FRAME_COST {
+        return Err(Status::resource_exhausted(format!(
+            "a frame of {} units × {} iterations at {pixels} pixels costs {cost} \
+             pixel·evaluations, over the per-frame cap of {MAX_FRAME_COST}: use fewer \
+             units or iterations, or a smaller raster",
+            config.units.len(),
+            config.params.iterations_per_frame
+        )));
+    }
+    Ok(())
+}
 
 /// Where a `WarpConfig` carries the session's inputs.
 pub(super) fn config_fields() -> Fields {

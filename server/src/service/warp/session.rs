@@ -136,6 +136,7 @@ fn frame(slot: &SessionSlot, f: &pb::WarpFrame, cancel: Cancel) -> Result<pb::Wa
         (None, Some(previous)) => previous,
         (given, _) => parse::camera_or_default(&stored, given.as_ref(), "frame.camera")?,
     };
+    config::check_frame_cost(&st.session.config, camera.pixel_count())?;
     if !(f.dt_s.is_finite() && f.dt_s >= 0.0) {
         return Err(invalid(
             "frame.dt_s",
