@@ -463,6 +463,14 @@ impl TriangleSet {
 
     /// Half the summed surface area of the BVH's node boxes: how loose a refit BVH has
     /// become relative to a fresh build (traversal cost grows with it).
+    /// The box around every triangle (min, max corners); `None` for an empty set.
+    pub fn bounds(&self) -> Option<(glam::Vec3, glam::Vec3)> {
+        let mut it = self.tris.iter().flat_map(|t| [t.v0, t.v1, t.v2]);
+        let first = it.next()?;
+        let (lo, hi) = it.fold((first, first), |(lo, hi), v| (lo.min(v), hi.max(v)));
+        Some((lo.into(), hi.into()))
+    }
+
     pub fn bvh_area(&self) -> f32 {
         self.bvh.as_ref().map_or(0.0, |b| {
             b.nodes

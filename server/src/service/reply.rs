@@ -169,8 +169,26 @@ pub fn scene_info(s: &Scene) -> pb::SceneInfo {
         nodes,
         revision: spec.revision,
         roles: role_bindings(s.roles.as_ref(), &s.character.skeleton),
-        ..Default::default()
+        environment_bounds: s.environment.bounds().map(pb_aabb),
+        character_bounds: s.rest_character().bounds().map(pb_aabb),
     }
+}
+
+/// An axis-aligned box.
+fn pb_aabb((min, max): (Vec3, Vec3)) -> pb::Aabb {
+    pb::Aabb {
+        min: Some(pb_vec3(min)),
+        max: Some(pb_vec3(max)),
+    }
+}
+
+/// The box around `points`; `None` when there are none.
+fn points_aabb(points: &[Vec3]) -> Option<pb::Aabb> {
+    let (first, rest) = points.split_first()?;
+    let (lo, hi) = rest
+        .iter()
+        .fold((*first, *first), |(lo, hi), p| (lo.min(*p), hi.max(*p)));
+    Some(pb_aabb((lo, hi)))
 }
 
 /// The proto enum value of an asset format.
@@ -214,6 +232,7 @@ pub fn asset_info(a: &AssetRecord) -> pb::AssetInfo {
             &a.imported.skeleton,
         ),
         sha256: a.sha256.clone(),
+        bounds: points_aabb(&a.rigid.positions),
         ..Default::default()
     }
 }
