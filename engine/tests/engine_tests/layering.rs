@@ -219,6 +219,8 @@ const CRATES: &[(&str, &[&str])] = &[
             "viswarp-engine",
         ],
     ),
+    // cargo-fuzz targets (their own workspace, built with nightly).
+    ("viswarp-fuzz", &["viswarp-engine", "viswarp-server"]),
 ];
 
 /// What the engine must not depend on: it knows no requests, transports or runtimes.

@@ -6,6 +6,7 @@ mod control;
 mod exact;
 mod export;
 mod features;
+mod fuzz_corpus;
 mod import;
 mod layering;
 mod malformed;

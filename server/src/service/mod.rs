@@ -15,6 +15,8 @@ mod assets;
 pub mod auth;
 mod deadline;
 mod fair;
+#[doc(hidden)]
+pub mod fuzz;
 pub mod metrics;
 mod parse;
 mod perception;
@@ -331,7 +333,12 @@ pub async fn serve_with_metrics(
             .into_inner()
     });
     let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let mut builder = tonic::transport::Server::builder();
+    // Pings find dead peers; a connection whose peer stops answering them is closed.
+    let mut builder = tonic::transport::Server::builder()
+        .http2_keepalive_interval(Some(Duration::from_secs(30)))
+        .http2_keepalive_timeout(Some(Duration::from_secs(10)))
+        .tcp_keepalive(Some(Duration::from_secs(60)))
+        .max_concurrent_streams(Some(256));
     if let Some(t) = &config.tls {
         use tonic::transport::{Certificate, Identity, ServerTlsConfig};
         let mut tls = ServerTlsConfig::new().identity(Identity::from_pem(&t.cert_pem, &t.key_pem));

@@ -90,6 +90,11 @@ fn tenants_are_isolated_and_a_token_is_required() {
             .create_scene(copy_scene("room", "pillar"))
             .await
             .unwrap();
+        // SceneInfo carries its bounds: the character stands 1.5–2 m tall.
+        let cb = scene.character_bounds.unwrap();
+        let height = cb.max.unwrap().y - cb.min.unwrap().y;
+        assert!((1.0..2.5).contains(&height), "character bounds {cb:?}");
+        assert!(scene.environment_bounds.is_some(), "the pillar has bounds");
         assert_eq!(scene.scene.unwrap().id, "room");
         let tablet = viswarp_engine::scene::builtin::FILES
             .iter()
@@ -101,7 +106,9 @@ fn tenants_are_isolated_and_a_token_is_required() {
             .upload_asset("tablet.glb", pb::AssetFormat::Glb, tablet.clone())
             .await
             .unwrap();
-        let asset_id = up.asset.unwrap().id;
+        let asset = up.asset.unwrap();
+        assert!(asset.bounds.is_some(), "AssetInfo carries its rest bounds");
+        let asset_id = asset.id;
         // The same bytes again: the same asset; imported another way: refused, not
         // silently the first import.
         let again = alice

@@ -12,6 +12,16 @@ use tonic::{Request, Response, Status, Streaming};
 use viswarp_proto::v1 as pb;
 use viswarp_proto::v1::warp_service_server::WarpService;
 
+/// A `WarpConfig` parsed as WarpSession parses it, returning the scene (for the fuzz
+/// targets).
+pub(crate) fn prepare_for_fuzzing(
+    state: &State,
+    tenant: &super::auth::Tenant,
+    c: &pb::WarpConfig,
+) -> Result<Arc<viswarp_engine::scene::Scene>, Status> {
+    config::prepare(state, tenant, c).map(|p| p.scene)
+}
+
 pub struct Warp {
     pub state: Arc<State>,
 }
