@@ -227,12 +227,20 @@ fn precheck(bytes: &[u8]) -> Result<()> {
         }
     }
     for (i, image) in root.images.iter().enumerate() {
+        // `gltf` unwraps these three when it reads an image.
         let Some(view) = image
             .buffer_view
             .and_then(|v| root.buffer_views.get(v.value()))
         else {
-            continue;
+            return Err(import_err(format!(
+                "image {i} has no buffer view in range (images must be embedded in a buffer view)"
+            )));
         };
+        if image.mime_type.is_none() {
+            return Err(import_err(format!(
+                "image {i} has no mimeType (image/png or image/jpeg)"
+            )));
+        }
         let start = view.byte_offset.map_or(0, |o| o.0) as usize;
         let end = start.saturating_add(view.byte_length.0 as usize);
         let bytes = match (view.buffer.value(), gltf.blob.as_deref()) {
@@ -369,8 +377,13 @@ fn check_accessor(
 /// Imports a GLB or self-contained glTF from memory.
 pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
     precheck(bytes)?;
-    let (doc, buffers, images) =
-        gltf::import_slice(bytes).map_err(|e| import_err(format!("glTF: {e}")))?;
+    // The prechecks cover every panic of `gltf` found so far; a new one must not take the
+    // server down, so it becomes an import error too.
+    let (doc, buffers, images) = std::panic::catch_unwind(|| gltf::import_slice(bytes))
+        .map_err(|_| {
+            import_err("glTF: the file is malformed in a way the glTF reader cannot handle")
+        })?
+        .map_err(|e| import_err(format!("glTF: {e}")))?;
     let scene = doc
         .default_scene()
         .or_else(|| doc.scenes().next())

@@ -75,10 +75,12 @@ pub(super) fn parse_name(name: &str) -> NameInfo {
                     Some((Side::Left, rest))
                 } else if let Some(rest) = t.strip_prefix("right") {
                     Some((Side::Right, rest))
-                } else if t.len() > 1 && BODY_WORDS.contains(&&t[1..]) {
-                    match &t[..1] {
-                        "l" => Some((Side::Left, &t[1..])),
-                        "r" => Some((Side::Right, &t[1..])),
+                } else if let Some(("l" | "r", body)) = t.get(..1).zip(t.get(1..)) {
+                    // A one-letter side glued to a body word (`lhand`); `get` keeps a
+                    // multi-byte first character from splitting.
+                    match (BODY_WORDS.contains(&body), &t[..1]) {
+                        (true, "l") => Some((Side::Left, body)),
+                        (true, _) => Some((Side::Right, body)),
                         _ => None,
                     }
                 } else {
