@@ -116,11 +116,20 @@ pub fn is_retryable(e: &ClientError) -> bool {
     match e {
         ClientError::Status(s) => {
             use std::error::Error;
+            // The call's own deadline passing (tonic's TimeoutExpired) is final: a retry
+            // would only start the same work again.
+            let mut deadline = false;
+            let mut cause = s.source();
+            while let Some(e) = cause {
+                deadline |= e.is::<tonic::TimeoutExpired>() || e.to_string() == "Timeout expired";
+                cause = e.source();
+            }
             s.code() == tonic::Code::Unavailable
                 || (matches!(
                     s.code(),
                     tonic::Code::Unknown | tonic::Code::Internal | tonic::Code::Cancelled
-                ) && s.source().is_some())
+                ) && s.source().is_some()
+                    && !deadline)
         }
         ClientError::Transport(_) => true,
         _ => false,
