@@ -4,5 +4,11 @@ use libfuzzer_sys::fuzz_target;
 use viswarp_engine::scene::library::{import_asset_with, AssetFormat, ImportOptions};
 
 fuzz_target!(|data: &[u8]| {
-    let _ = import_asset_with("fuzz.bvh", data, false, AssetFormat::Bvh, ImportOptions::default());
+    let _ = import_asset_with(
+        "fuzz.bvh",
+        data,
+        false,
+        AssetFormat::Bvh,
+        ImportOptions::default(),
+    );
 });
