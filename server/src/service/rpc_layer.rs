@@ -139,6 +139,26 @@ impl Drop for Finisher {
     }
 }
 
+/// tonic answers a request message over the size limit with OUT_OF_RANGE; the contract
+/// says RESOURCE_EXHAUSTED (a limit, not a value out of range). Rewrites that status in
+/// `headers` (response headers of a trailers-only reply, or trailers).
+fn remap_oversized(headers: &mut HeaderMap) {
+    let Some(s) = status_in(headers) else {
+        return;
+    };
+    if s.code() != Code::OutOfRange || !s.message().contains("decoded message length too large") {
+        return;
+    }
+    let detail = s
+        .message()
+        .trim_start_matches("Error, decoded message length too large: ");
+    let fixed = tonic::Status::resource_exhausted(format!(
+        "request message too large ({detail}); upload assets in chunks"
+    ));
+    headers.remove("grpc-status-details-bin");
+    let _ = fixed.add_header(headers);
+}
+
 /// The status in a header map (`grpc-status`, `grpc-message`), if it holds one.
 fn status_in(headers: &HeaderMap) -> Option<tonic::Status> {
     headers.get("grpc-status")?;
@@ -209,13 +229,14 @@ where
                 return Ok(unavailable_response());
             }
             let mut aborted = lifecycle.aborted();
-            let res = tokio::select! {
+            let mut res = tokio::select! {
                 r = inner.call(req).instrument(span) => r?,
                 _ = &mut aborted => {
                     finisher.finish(Code::Unavailable, "cut off: shutdown grace period over");
                     return Ok(unavailable_response());
                 }
             };
+            remap_oversized(res.headers_mut());
             if let Some(s) = status_in(res.headers()) {
                 // Trailers-only: the status is all there is.
                 finisher.finish(s.code(), s.message());
@@ -264,7 +285,10 @@ impl HttpBody for RpcBody {
             return Poll::Ready(Some(Ok(Frame::trailers(unavailable_trailers()))));
         }
         match Pin::new(&mut this.inner).poll_frame(cx) {
-            Poll::Ready(Some(Ok(frame))) => {
+            Poll::Ready(Some(Ok(mut frame))) => {
+                if let Some(t) = frame.trailers_mut() {
+                    remap_oversized(t);
+                }
                 if let Some(t) = frame.trailers_ref() {
                     this.ended = true;
                     match status_in(t) {

@@ -535,5 +535,16 @@ fn requests_over_the_cost_caps_are_refused_naming_the_cap() {
             .unwrap_err();
         assert_eq!(code(&e), Some(Code::ResourceExhausted), "{e}");
         assert!(e.to_string().contains("WarpClip cap"), "{e}");
+        // A request message over 4 MiB is RESOURCE_EXHAUSTED (tonic alone says OUT_OF_RANGE).
+        let e = client
+            .estimate_features(pb::EstimateFeaturesRequest {
+                scene_id: "open_room".into(),
+                previous_mask: vec![0; 4 * 1024 * 1024 + 1],
+                ..Default::default()
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(code(&e), Some(Code::ResourceExhausted), "{e}");
+        assert!(e.to_string().contains("request message too large"), "{e}");
     });
 }
