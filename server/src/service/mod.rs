@@ -214,7 +214,7 @@ fn restore(state: &State) -> Result<(), ServeError> {
             )
             .map_err(|e| ServeError::Restore(format!("asset {}: {e}", meta.sha256)))?;
             state
-                .insert_asset(&tenant, record, meta, &bytes)
+                .restore_asset(&tenant, record, meta)
                 .map_err(|e| ServeError::Restore(e.message().to_owned()))?;
             assets += 1;
         }

@@ -16,11 +16,11 @@
 //! sessions = 8
 //! ```
 use super::auth::Tenant;
-use serde::Deserialize;
+use serde::{Deserialize, Serialize};
 use std::collections::HashMap;
 
 /// What one tenant may hold and run at once.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Deserialize)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Quotas {
     /// Uploaded assets held.
@@ -96,20 +96,6 @@ impl QuotaTable {
             .get(tenant.name())
             .copied()
             .unwrap_or(self.defaults)
-    }
-}
-
-impl serde::Serialize for Quotas {
-    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
-        use serde::ser::SerializeStruct;
-        let mut st = s.serialize_struct("Quotas", 6)?;
-        st.serialize_field("assets", &self.assets)?;
-        st.serialize_field("stored_bytes", &self.stored_bytes)?;
-        st.serialize_field("scenes", &self.scenes)?;
-        st.serialize_field("sessions", &self.sessions)?;
-        st.serialize_field("evaluations", &self.evaluations)?;
-        st.serialize_field("max_idle_s", &self.max_idle_s)?;
-        st.end()
     }
 }
 

@@ -237,13 +237,9 @@ pub fn asset_info(a: &AssetRecord) -> pb::AssetInfo {
     }
 }
 
-/// SceneInfo of every scene of `scenes` that `keep` accepts, in order.
-pub fn scene_infos(scenes: &[Arc<Scene>], keep: impl Fn(&Scene) -> bool) -> Vec<pb::SceneInfo> {
-    scenes
-        .iter()
-        .filter(|e| keep(e))
-        .map(|e| scene_info(e))
-        .collect()
+/// SceneInfo of every scene of `scenes`, in order.
+pub fn scene_infos(scenes: &[Arc<Scene>]) -> Vec<pb::SceneInfo> {
+    scenes.iter().map(|e| scene_info(e)).collect()
 }
 
 /// AssetInfo of every asset of `assets` that `keep` accepts, in order.

@@ -319,13 +319,34 @@ impl State {
         meta: AssetMeta,
         bytes: &[u8],
     ) -> Result<(Arc<AssetRecord>, bool)> {
+        self.add_asset(tenant, record, meta, Some(bytes))
+    }
+
+    /// An asset read back from the store at start-up (its files are not written again).
+    pub fn restore_asset(
+        &self,
+        tenant: &Tenant,
+        record: AssetRecord,
+        meta: AssetMeta,
+    ) -> Result<()> {
+        self.add_asset(tenant, record, meta, None).map(|_| ())
+    }
+
+    /// [`State::insert_asset`]; `bytes` are written to the store when given.
+    fn add_asset(
+        &self,
+        tenant: &Tenant,
+        record: AssetRecord,
+        meta: AssetMeta,
+        bytes: Option<&[u8]>,
+    ) -> Result<(Arc<AssetRecord>, bool)> {
         let q = self.quotas_of(tenant);
         if let Some(existing) = self.existing_asset(tenant, &record.id, record.size_bytes, &meta)? {
             return Ok((existing, true));
         }
         // The write runs without the lock (a 64 MiB fsync must not stall every lookup);
         // content-addressed files make a repeated write harmless.
-        if let Some(store) = &self.store {
+        if let (Some(store), Some(bytes)) = (&self.store, bytes) {
             store.put_asset(tenant, &meta, bytes).map_err(unstored)?;
         }
         let mut map = write(&self.tenants);
@@ -337,7 +358,7 @@ impl State {
                 Ok((t.assets.insert(record), false))
             }
             Err(e) => {
-                if let Some(store) = &self.store {
+                if let (Some(store), Some(_)) = (&self.store, bytes) {
                     let _ = store.remove_asset(tenant, &meta.sha256);
                 }
                 Err(e)
@@ -472,8 +493,9 @@ impl State {
                 shown(&scene.id)
             )));
         }
+        // A scene restored at start-up (`created_ns` given) is already stored as it is.
         let created = created_ns.unwrap_or_else(now_ns);
-        if let Some(store) = &self.store {
+        if let (Some(store), None) = (&self.store, created_ns) {
             store
                 .put_scene(tenant, &StoredScene::of(&scene.spec, created))
                 .map_err(unstored)?;

@@ -12,7 +12,7 @@ pub(super) async fn list_scenes(
     request: Request<pb::ListScenesRequest>,
 ) -> Result<Response<pb::ListScenesResponse>> {
     Ok(Response::new(pb::ListScenesResponse {
-        scenes: scene_infos(&state.scenes(&Tenant::of(&request)), |_| true),
+        scenes: scene_infos(&state.scenes(&Tenant::of(&request))),
         next_page_token: String::new(),
     }))
 }

@@ -11,7 +11,7 @@ pub(super) async fn list_builtins(
     _: Request<pb::ListBuiltinsRequest>,
 ) -> Result<Response<pb::ListBuiltinsResponse>> {
     Ok(Response::new(pb::ListBuiltinsResponse {
-        scenes: scene_infos(state.builtin_scenes(), |_| true),
+        scenes: scene_infos(state.builtin_scenes()),
         assets: asset_infos(state.builtin_assets(), |_| true),
     }))
 }
