@@ -83,6 +83,10 @@ struct Args {
     /// Keep assets and scenes in memory only (gone when the process ends).
     #[arg(long, conflicts_with = "data_dir")]
     ephemeral: bool,
+    /// Parsed uploaded assets kept in memory, MiB (least recently used evicted first and
+    /// reloaded from --data-dir when next needed; assets a scene uses stay loaded).
+    #[arg(long, env = "VISWARP_ASSET_CACHE_MIB", default_value_t = 512)]
+    asset_cache_mib: u64,
     /// Per-tenant quotas, TOML (`[quotas]` for all, `[tenants.NAME]` to override one).
     #[arg(long, env = "VISWARP_CONFIG")]
     config: Option<PathBuf>,
@@ -179,6 +183,7 @@ async fn run(args: Args) -> anyhow::Result<()> {
         quotas,
         tls,
         data_dir: (!args.ephemeral).then(|| args.data_dir.clone()),
+        asset_cache_bytes: args.asset_cache_mib.saturating_mul(1024 * 1024),
     };
     let shutdown = async {
         let ctrl_c = tokio::signal::ctrl_c();

@@ -1,8 +1,10 @@
 //! One imported asset as the library keeps it: its content id, format, the imported
 //! data, and its two baked forms (character, rigid).
-use super::character::CharacterModel;
-use super::import::ImportedAsset;
-use super::static_model::StaticModel;
+use super::character::{CharacterModel, MeshBind};
+use super::import::{Binding, ImportedAsset};
+use super::static_model::{StaticModel, TriangleTexture};
+use crate::rig::{Clip, TrackValues};
+use crate::trace::AlbedoTexture;
 use sha2::{Digest, Sha256};
 use std::sync::Arc;
 
@@ -33,6 +35,72 @@ pub struct AssetRecord {
 impl AssetRecord {
     pub fn triangle_count(&self) -> usize {
         self.rigid.triangles.len()
+    }
+
+    /// About how many bytes of memory the parsed asset holds: its geometry, skins,
+    /// textures (each shared texture once) and clips, in all three forms. An estimate
+    /// for cache budgets, within a small factor of the allocator's figure.
+    pub fn resident_bytes(&self) -> u64 {
+        use std::mem::size_of;
+        let mut textures: Vec<*const AlbedoTexture> = Vec::new();
+        let mut texture = |t: &Arc<AlbedoTexture>| {
+            let p = Arc::as_ptr(t);
+            if textures.contains(&p) {
+                0
+            } else {
+                textures.push(p);
+                t.luminance.len() * size_of::<f32>()
+            }
+        };
+        let clips = |clips: &[Clip]| -> usize {
+            clips
+                .iter()
+                .flat_map(|c| &c.tracks)
+                .map(|t| {
+                    let value = match &t.values {
+                        TrackValues::Rotation(_) => size_of::<glam::Quat>(),
+                        _ => size_of::<glam::Vec3>(),
+                    };
+                    t.times.len() * (size_of::<f32>() + value)
+                })
+                .sum()
+        };
+        let vertex = size_of::<glam::Vec3>();
+        let influence = size_of::<[u16; 4]>() + size_of::<[f32; 4]>();
+        let triangle = size_of::<[u32; 3]>();
+        let uv = size_of::<[f32; 2]>();
+        let mut n = 0usize;
+        let a = &self.imported;
+        for m in &a.meshes {
+            n += m.positions.len() * vertex + m.triangles.len() * triangle;
+            if let Binding::Skinned { joints, .. } = &m.binding {
+                n += joints.len() * influence;
+            }
+            if let Some(t) = &m.texture {
+                n += t.uvs.len() * uv + texture(&t.albedo);
+            }
+        }
+        n += clips(&a.clips) + a.skeleton.len() * (size_of::<glam::Mat4>() + 64);
+        if let Some(c) = &self.character {
+            for m in &c.meshes {
+                n += m.vertex_count() * vertex + m.triangles.len() * (triangle + size_of::<u16>());
+                if let MeshBind::Skinned(s) = &m.bind {
+                    n += s.joints.len() * influence;
+                }
+                if let Some(t) = &m.texture {
+                    n += t.uvs.len() * uv + texture(&t.albedo);
+                }
+            }
+            n += clips(&c.clips);
+        }
+        let r = &self.rigid;
+        n += r.positions.len() * vertex
+            + r.triangles.len() * (triangle + size_of::<f32>())
+            + r.texture.len() * size_of::<Option<TriangleTexture>>();
+        for (t, _) in r.texture.iter().flatten() {
+            n += texture(t);
+        }
+        (n + self.name.len() + 256) as u64
     }
 }
 

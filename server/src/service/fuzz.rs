@@ -12,7 +12,7 @@ use viswarp_proto::v1 as pb;
 fn state() -> &'static State {
     static STATE: OnceLock<State> = OnceLock::new();
     STATE.get_or_init(|| {
-        State::with_builtins(1, QuotaTable::default(), None).expect("the built-ins load")
+        State::with_builtins(1, QuotaTable::default(), None, 0).expect("the built-ins load")
     })
 }
 

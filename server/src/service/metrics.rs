@@ -50,6 +50,8 @@ struct Metrics {
     evaluations: IntCounter,
     cancelled: IntCounter,
     upload_bytes: IntGauge,
+    cache_bytes: IntGauge,
+    cache_reloads: IntCounter,
 }
 
 fn build() -> prometheus::Result<Metrics> {
@@ -106,6 +108,18 @@ fn build() -> prometheus::Result<Metrics> {
         "viswarp_upload_bytes_in_flight",
         "Bytes of uploads received and not yet imported (bounded server-wide).",
     )?;
+    let cache_bytes = IntGauge::new(
+        "viswarp_asset_cache_bytes",
+        "Estimated bytes of parsed uploaded assets the cache holds (bounded by \
+         --asset-cache-mib).",
+    )?;
+    let cache_reloads = IntCounter::new(
+        "viswarp_asset_reloads_total",
+        "Uploaded assets read back from the data directory and parsed again after the \
+         cache evicted them.",
+    )?;
+    registry.register(Box::new(cache_bytes.clone()))?;
+    registry.register(Box::new(cache_reloads.clone()))?;
     registry.register(Box::new(cancelled.clone()))?;
     registry.register(Box::new(upload_bytes.clone()))?;
     registry.register(Box::new(started.clone()))?;
@@ -131,6 +145,8 @@ fn build() -> prometheus::Result<Metrics> {
         evaluations,
         cancelled,
         upload_bytes,
+        cache_bytes,
+        cache_reloads,
     })
 }
 
@@ -298,6 +314,11 @@ pub fn record_cancelled() {
     METRICS.cancelled.inc();
 }
 
+/// Counts one asset parsed again after an eviction.
+pub fn record_asset_reload() {
+    METRICS.cache_reloads.inc();
+}
+
 /// The exposition text of every metric, the gauges read from `state` now.
 pub fn render(state: &State) -> String {
     let open = state.open_session_count();
@@ -305,6 +326,7 @@ pub fn render(state: &State) -> String {
     METRICS
         .upload_bytes
         .set(state.upload_bytes_in_flight() as i64);
+    METRICS.cache_bytes.set(state.asset_cache().bytes as i64);
     let mut out = Vec::new();
     TextEncoder::new()
         .encode(&METRICS.registry.gather(), &mut out)

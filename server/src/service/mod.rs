@@ -11,6 +11,7 @@
 //! (`parse.rs` holds the shared parsers), calls the engine and replies (`reply.rs`
 //! holds the engine → proto conversions). `state.rs` is the shared store.
 
+pub mod asset_cache;
 mod assets;
 pub mod auth;
 mod deadline;
@@ -74,6 +75,10 @@ pub struct ServerConfig {
     /// Keep uploaded assets and scenes here (restored at start-up); `None`: in memory
     /// only, gone when the process ends.
     pub data_dir: Option<std::path::PathBuf>,
+    /// Bytes of parsed uploaded assets kept in memory (least recently used evicted
+    /// first, reloaded from the data directory when next needed); assets a scene uses
+    /// stay in memory through the scene. Without a data directory nothing is evicted.
+    pub asset_cache_bytes: u64,
 }
 
 /// PEM contents of the server's TLS identity, and the CA that client certificates must
@@ -105,6 +110,7 @@ impl Default for ServerConfig {
             quotas: quotas::QuotaTable::default(),
             tls: None,
             data_dir: None,
+            asset_cache_bytes: asset_cache::DEFAULT_ASSET_CACHE_BYTES,
         }
     }
 }
@@ -201,7 +207,20 @@ fn restore(state: &State) -> Result<(), ServeError> {
     }
     let (mut assets, mut scenes) = (0, 0);
     for (tenant, records) in tenants {
-        for (meta, bytes) in records.assets {
+        for meta in records.assets {
+            let bytes = match store.read_asset(&tenant, &meta.sha256) {
+                Ok(b) => b,
+                Err(e) if e.kind() == std::io::ErrorKind::InvalidData => {
+                    tracing::warn!(tenant = %tenant.name(), sha256 = %meta.sha256, error = %e, "stored asset skipped");
+                    continue;
+                }
+                Err(e) => {
+                    return Err(ServeError::Store {
+                        dir: store.root().display().to_string(),
+                        source: e,
+                    })
+                }
+            };
             let format = meta.format().ok_or_else(|| {
                 ServeError::Restore(format!("asset {}: format {}", meta.sha256, meta.format))
             })?;
@@ -220,7 +239,7 @@ fn restore(state: &State) -> Result<(), ServeError> {
         }
         for stored in records.scenes {
             let spec = stored
-                .resolve(|id| state.asset(&tenant, id))
+                .resolve(|id| state.asset(&tenant, id, "asset_id").ok())
                 .map_err(ServeError::Restore)?;
             let scene = viswarp_engine::scene::Scene::build(spec)
                 .map_err(|e| ServeError::Restore(format!("scene '{}': {e}", stored.id)))?;
@@ -267,6 +286,7 @@ pub async fn serve_with_metrics(
     let max_evaluations = config.max_concurrent_evaluations;
     let quota_table = config.quotas.clone();
     let data_dir = config.data_dir.clone();
+    let cache_bytes = config.asset_cache_bytes;
     let state = Arc::new(
         tokio::task::spawn_blocking(move || {
             let store = match &data_dir {
@@ -276,7 +296,7 @@ pub async fn serve_with_metrics(
                 })?),
                 None => None,
             };
-            let state = State::with_builtins(max_evaluations, quota_table, store)?;
+            let state = State::with_builtins(max_evaluations, quota_table, store, cache_bytes)?;
             restore(&state)?;
             Ok::<_, ServeError>(state)
         })

@@ -4,20 +4,22 @@
 //!
 //! Every lookup takes the [`Tenant`] it acts for: a tenant sees the built-ins and its own
 //! things, and another tenant's id is simply not found (existence is not leaked).
+use super::asset_cache::{AssetCache, CacheFigures};
 use super::auth::{random_session_id, Tenant};
 use super::fair::{FairPermit, FairPermits};
 use super::parse::ResolvedFeature;
 use super::quotas::{QuotaTable, Quotas};
+use super::reply::asset_info;
 use super::status::{invalid, not_found, Result};
 use super::store::{AssetMeta, Store, StoredScene};
 use std::collections::HashMap;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::sync::{Arc, Mutex, MutexGuard, PoisonError, RwLock};
+use std::sync::{Arc, Mutex, MutexGuard, PoisonError, RwLock, Weak};
 use std::time::{Duration, Instant};
 use tokio::sync::{OwnedSemaphorePermit, Semaphore};
 use tonic::Status;
 use viswarp_engine::error::EngineError;
-use viswarp_engine::scene::library::{AssetLibrary, AssetRecord};
+use viswarp_engine::scene::library::{import_asset_with, AssetLibrary, AssetRecord};
 use viswarp_engine::scene::Scene;
 use viswarp_engine::session::WarpSession;
 use viswarp_proto::v1 as pb;
@@ -128,16 +130,37 @@ fn lock<T>(l: &Mutex<T>) -> MutexGuard<'_, T> {
     l.lock().unwrap_or_else(PoisonError::into_inner)
 }
 
+/// One of a tenant's uploaded assets: what listings show, always in memory, and the
+/// parsed record, which the [`AssetCache`] may evict and [`State::asset`] reloads.
+struct AssetEntry {
+    id: String,
+    info: pb::AssetInfo,
+    meta: AssetMeta,
+    /// The parsed record while anyone holds it (the cache, a scene, a running request).
+    live: Weak<AssetRecord>,
+    /// Without a data directory there is nothing to reload from: the record stays.
+    pinned: Option<Arc<AssetRecord>>,
+}
+
 /// One tenant's own things.
 #[derive(Default)]
 struct TenantData {
-    assets: AssetLibrary,
-    /// How each asset was uploaded (its id → metadata).
-    asset_meta: HashMap<String, AssetMeta>,
+    /// In upload order.
+    assets: Vec<AssetEntry>,
     scenes: Vec<Arc<Scene>>,
     /// When each scene was created (ns since the epoch): its place in listings after a
     /// restart.
     scene_created: HashMap<String, u128>,
+}
+
+impl TenantData {
+    fn asset(&self, id: &str) -> Option<&AssetEntry> {
+        self.assets.iter().find(|a| a.id == id)
+    }
+
+    fn stored_bytes(&self) -> u64 {
+        self.assets.iter().map(|a| a.info.size_bytes).sum()
+    }
 }
 
 fn now_ns() -> u128 {
@@ -167,6 +190,8 @@ pub struct State {
     upload_budget: Arc<Semaphore>,
     /// Where acknowledged assets and scenes are kept; `None`: in memory only.
     store: Option<Store>,
+    /// Parsed uploaded assets (only with a store: without one every record is pinned).
+    cache: AssetCache,
 }
 
 impl State {
@@ -175,6 +200,7 @@ impl State {
         max_concurrent_evaluations: usize,
         quotas: QuotaTable,
         store: Option<Store>,
+        asset_cache_bytes: u64,
     ) -> Result<State, EngineError> {
         let (lib, scenes) = AssetLibrary::with_builtins()?;
         Ok(State {
@@ -187,6 +213,7 @@ impl State {
             sessions: Mutex::new(HashMap::new()),
             upload_budget: Arc::new(Semaphore::new(MAX_INFLIGHT_UPLOAD_BYTES)),
             store,
+            cache: AssetCache::new(asset_cache_bytes),
         })
     }
 
@@ -231,21 +258,103 @@ impl State {
 
     // ---------------------------------------------------------------- assets
 
-    /// A built-in or one of `tenant`'s assets.
-    pub fn asset(&self, tenant: &Tenant, id: &str) -> Option<Arc<AssetRecord>> {
+    /// A built-in or one of `tenant`'s assets, parsed: from the cache, from a scene that
+    /// holds it, or read back from the data directory (hash checked) and imported again.
+    /// Blocking (file I/O and import): call it off the async threads. `field` names the
+    /// id in a NOT_FOUND.
+    pub fn asset(&self, tenant: &Tenant, id: &str, field: &str) -> Result<Arc<AssetRecord>> {
         if let Some(a) = self.builtin_assets.get(id) {
-            return Some(a.clone());
+            return Ok(a.clone());
+        }
+        let missing = || not_found(field, format!("asset '{}' not found", shown(id)));
+        let (meta, live, pinned) = {
+            let map = read(&self.tenants);
+            let e = map
+                .get(tenant)
+                .and_then(|t| t.asset(id))
+                .ok_or_else(missing)?;
+            (e.meta.clone(), e.live.clone(), e.pinned.clone())
+        };
+        if let Some(r) = pinned {
+            return Ok(r);
+        }
+        if let Some(r) = self.cache.get(tenant, id) {
+            return Ok(r);
+        }
+        if let Some(r) = live.upgrade() {
+            self.cache.put(tenant, r.clone());
+            return Ok(r);
+        }
+        let record = Arc::new(self.reload(tenant, &meta)?);
+        self.cache.count_reload();
+        let mut map = write(&self.tenants);
+        let e = map
+            .get_mut(tenant)
+            .and_then(|t| t.assets.iter_mut().find(|a| a.id == id))
+            .ok_or_else(missing)?;
+        // Two requests may reload at once: the first one kept wins, so a scene never
+        // holds a second copy.
+        let record = match e.live.upgrade() {
+            Some(r) => r,
+            None => {
+                e.live = Arc::downgrade(&record);
+                record
+            }
+        };
+        drop(map);
+        self.cache.put(tenant, record.clone());
+        Ok(record)
+    }
+
+    /// Reads an evicted asset's bytes back and imports them as they were uploaded.
+    fn reload(&self, tenant: &Tenant, meta: &AssetMeta) -> Result<AssetRecord> {
+        let store = self
+            .store
+            .as_ref()
+            .ok_or_else(|| Status::internal("an unpinned asset without a data directory"))?;
+        let bytes = store.read_asset(tenant, &meta.sha256).map_err(|e| {
+            tracing::error!(sha256 = %meta.sha256, error = %e, "stored asset unreadable");
+            if e.kind() == std::io::ErrorKind::InvalidData {
+                Status::data_loss(format!("asset sha256:{}: {e}", meta.sha256))
+            } else {
+                Status::unavailable(format!(
+                    "could not read asset sha256:{} from the data directory: {e}",
+                    meta.sha256
+                ))
+            }
+        })?;
+        let format = meta
+            .format()
+            .ok_or_else(|| Status::data_loss(format!("stored format '{}'", meta.format)))?;
+        import_asset_with(&meta.name, &bytes, false, format, meta.options()).map_err(|e| {
+            Status::data_loss(format!(
+                "asset sha256:{} no longer imports: {e}",
+                meta.sha256
+            ))
+        })
+    }
+
+    /// The description of a built-in or one of `tenant`'s assets (never parses).
+    pub fn asset_info(&self, tenant: &Tenant, id: &str) -> Option<pb::AssetInfo> {
+        if let Some(a) = self.builtin_assets.get(id) {
+            return Some(asset_info(a));
         }
         read(&self.tenants)
             .get(tenant)
-            .and_then(|t| t.assets.get(id).cloned())
+            .and_then(|t| t.asset(id))
+            .map(|e| e.info.clone())
     }
 
-    /// The built-ins, then `tenant`'s assets in upload order.
-    pub fn assets(&self, tenant: &Tenant) -> Vec<Arc<AssetRecord>> {
-        let mut out = self.builtin_assets.assets.clone();
+    /// Descriptions of the built-ins, then of `tenant`'s assets in upload order.
+    pub fn asset_infos(&self, tenant: &Tenant) -> Vec<pb::AssetInfo> {
+        let mut out: Vec<pb::AssetInfo> = self
+            .builtin_assets
+            .assets
+            .iter()
+            .map(|a| asset_info(a))
+            .collect();
         if let Some(t) = read(&self.tenants).get(tenant) {
-            out.extend(t.assets.assets.iter().cloned());
+            out.extend(t.assets.iter().map(|e| e.info.clone()));
         }
         out
     }
@@ -254,7 +363,12 @@ impl State {
         &self.builtin_assets.assets
     }
 
-    /// `Ok(Some(existing))` when `tenant` already holds these bytes uploaded the same
+    /// What the parsed-asset cache holds.
+    pub fn asset_cache(&self) -> CacheFigures {
+        self.cache.figures()
+    }
+
+    /// `Ok(Some(info))` when `tenant` already holds these bytes uploaded the same
     /// way; FAILED_PRECONDITION when it holds them with another format or other import
     /// options; otherwise whether the quotas leave room.
     fn check_asset(
@@ -264,27 +378,26 @@ impl State {
         id: &str,
         size: u64,
         meta: &AssetMeta,
-    ) -> Result<Option<Arc<AssetRecord>>> {
-        if let Some(existing) = t.assets.get(id) {
-            return match t.asset_meta.get(id) {
-                Some(m) if m.format != meta.format || m.options() != meta.options() => {
-                    Err(Status::failed_precondition(format!(
-                        "asset '{id}' holds these bytes imported as {} with other import \
-                         options (unit_scale_m {:?}, z_up {}); delete it first to import \
-                         them another way",
-                        m.format, m.unit_scale_m, m.z_up
-                    )))
-                }
-                _ => Ok(Some(existing.clone())),
-            };
+    ) -> Result<Option<pb::AssetInfo>> {
+        if let Some(existing) = t.asset(id) {
+            let m = &existing.meta;
+            if m.format != meta.format || m.options() != meta.options() {
+                return Err(Status::failed_precondition(format!(
+                    "asset '{id}' holds these bytes imported as {} with other import \
+                     options (unit_scale_m {:?}, z_up {}); delete it first to import \
+                     them another way",
+                    m.format, m.unit_scale_m, m.z_up
+                )));
+            }
+            return Ok(Some(existing.info.clone()));
         }
-        if t.assets.assets.len() >= q.assets {
+        if t.assets.len() >= q.assets {
             return Err(Status::resource_exhausted(format!(
                 "quota: at most {} uploaded assets per tenant; delete one first",
                 q.assets
             )));
         }
-        let held: u64 = t.assets.assets.iter().map(|a| a.size_bytes).sum();
+        let held = t.stored_bytes();
         if held + size > q.stored_bytes {
             return Err(Status::resource_exhausted(format!(
                 "quota: {} stored bytes per tenant; {held} held, this asset has {size}",
@@ -294,15 +407,15 @@ impl State {
         Ok(None)
     }
 
-    /// Before importing: an asset `tenant` already holds the same way (`Some`), or an
-    /// error when it may not add these bytes.
+    /// Before importing: the description of an asset `tenant` already holds the same
+    /// way (`Some`), or an error when it may not add these bytes.
     pub fn existing_asset(
         &self,
         tenant: &Tenant,
         id: &str,
         size: u64,
         meta: &AssetMeta,
-    ) -> Result<Option<Arc<AssetRecord>>> {
+    ) -> Result<Option<pb::AssetInfo>> {
         let q = self.quotas_of(tenant);
         let map = read(&self.tenants);
         let empty = TenantData::default();
@@ -310,15 +423,15 @@ impl State {
     }
 
     /// Stores an imported asset for `tenant` within its quotas — on disk first (the
-    /// acknowledgement follows the fsync), then in memory; `true` when the tenant already
-    /// held these bytes the same way.
+    /// acknowledgement follows the fsync), then in memory; its description, and `true`
+    /// when the tenant already held these bytes the same way.
     pub fn insert_asset(
         &self,
         tenant: &Tenant,
         record: AssetRecord,
         meta: AssetMeta,
         bytes: &[u8],
-    ) -> Result<(Arc<AssetRecord>, bool)> {
+    ) -> Result<(pb::AssetInfo, bool)> {
         self.add_asset(tenant, record, meta, Some(bytes))
     }
 
@@ -339,9 +452,10 @@ impl State {
         record: AssetRecord,
         meta: AssetMeta,
         bytes: Option<&[u8]>,
-    ) -> Result<(Arc<AssetRecord>, bool)> {
+    ) -> Result<(pb::AssetInfo, bool)> {
         let q = self.quotas_of(tenant);
-        if let Some(existing) = self.existing_asset(tenant, &record.id, record.size_bytes, &meta)? {
+        let size = record.size_bytes;
+        if let Some(existing) = self.existing_asset(tenant, &record.id, size, &meta)? {
             return Ok((existing, true));
         }
         // The write runs without the lock (a 64 MiB fsync must not stall every lookup);
@@ -349,13 +463,25 @@ impl State {
         if let (Some(store), Some(bytes)) = (&self.store, bytes) {
             store.put_asset(tenant, &meta, bytes).map_err(unstored)?;
         }
+        let record = Arc::new(record);
+        let info = asset_info(&record);
         let mut map = write(&self.tenants);
         let t = map.entry(tenant.clone()).or_default();
-        match self.check_asset(t, &q, &record.id, record.size_bytes, &meta) {
+        match self.check_asset(t, &q, &record.id, size, &meta) {
             Ok(Some(existing)) => Ok((existing, true)),
             Ok(None) => {
-                t.asset_meta.insert(record.id.clone(), meta);
-                Ok((t.assets.insert(record), false))
+                t.assets.push(AssetEntry {
+                    id: record.id.clone(),
+                    info: info.clone(),
+                    meta,
+                    live: Arc::downgrade(&record),
+                    pinned: self.store.is_none().then(|| record.clone()),
+                });
+                drop(map);
+                if self.store.is_some() {
+                    self.cache.put(tenant, record);
+                }
+                Ok((info, false))
             }
             Err(e) => {
                 if let (Some(store), Some(_)) = (&self.store, bytes) {
@@ -377,16 +503,16 @@ impl State {
         let mut map = write(&self.tenants);
         let gone = || not_found("asset_id", format!("asset '{}' not found", shown(id)));
         let t = map.get_mut(tenant).ok_or_else(gone)?;
-        let record = t.assets.get(id).cloned().ok_or_else(gone)?;
+        let sha = t.asset(id).ok_or_else(gone)?.meta.sha256.clone();
         let users: Vec<String> = t
             .scenes
             .iter()
             .filter(|s| {
                 let sp = &s.spec;
-                sp.character.id == record.id
-                    || sp.environments.iter().any(|e| e.id == record.id)
-                    || sp.props.iter().any(|p| p.asset.id == record.id)
-                    || sp.clip_assets.iter().any(|c| c.id == record.id)
+                sp.character.id == id
+                    || sp.environments.iter().any(|e| e.id == id)
+                    || sp.props.iter().any(|p| p.asset.id == id)
+                    || sp.clip_assets.iter().any(|c| c.id == id)
             })
             .map(|s| s.id.clone())
             .collect();
@@ -398,12 +524,11 @@ impl State {
             )));
         }
         if let Some(store) = &self.store {
-            store
-                .remove_asset(tenant, &record.sha256)
-                .map_err(unstored)?;
+            store.remove_asset(tenant, &sha).map_err(unstored)?;
         }
-        t.assets.assets.retain(|a| a.id != record.id);
-        t.asset_meta.remove(&record.id);
+        t.assets.retain(|a| a.id != id);
+        drop(map);
+        self.cache.remove(tenant, id);
         Ok(())
     }
 

@@ -345,7 +345,8 @@ impl StoredScene {
 /// One tenant's stored things, as read at start-up.
 #[derive(Debug, Default)]
 pub struct TenantRecords {
-    pub assets: Vec<(AssetMeta, Vec<u8>)>,
+    /// Asset metadata; [`Store::read_asset`] reads the bytes, one asset at a time.
+    pub assets: Vec<AssetMeta>,
     /// Scene definitions in creation order.
     pub scenes: Vec<StoredScene>,
 }
@@ -354,7 +355,7 @@ pub struct TenantRecords {
 #[derive(Debug, Default)]
 pub struct Loaded {
     pub tenants: Vec<(Tenant, TenantRecords)>,
-    /// Items left out, with why (unreadable, or bytes that no longer match their hash).
+    /// Items left out, with why (unreadable metadata or scene files).
     pub skipped: Vec<String>,
 }
 
@@ -452,6 +453,18 @@ impl Store {
         write_atomic(&json, &m)
     }
 
+    /// An asset's bytes; `InvalidData` when they no longer hash to their name.
+    pub fn read_asset(&self, t: &Tenant, sha: &str) -> io::Result<Vec<u8>> {
+        let bytes = fs::read(self.asset_paths(t, sha).0)?;
+        if sha256_hex(&bytes) != sha {
+            return Err(io::Error::new(
+                io::ErrorKind::InvalidData,
+                "the stored bytes no longer match their SHA-256",
+            ));
+        }
+        Ok(bytes)
+    }
+
     pub fn remove_asset(&self, t: &Tenant, sha: &str) -> io::Result<()> {
         let (bin, json) = self.asset_paths(t, sha);
         remove(&json)?;
@@ -471,8 +484,8 @@ impl Store {
         remove(&self.scene_path(t, id))
     }
 
-    /// Everything stored, per tenant. An asset whose bytes no longer hash to their name
-    /// is skipped (and reported in `skipped`).
+    /// Everything stored, per tenant: asset metadata (an asset's bytes are read and
+    /// checked by [`Store::read_asset`]) and scene definitions.
     pub fn load(&self) -> io::Result<Loaded> {
         let mut out = Vec::new();
         let mut skipped = Vec::new();
@@ -496,12 +509,7 @@ impl Store {
                             continue;
                         }
                     };
-                    let bytes = fs::read(m.with_extension("bin"))?;
-                    if sha256_hex(&bytes) != meta.sha256 {
-                        skipped.push(format!("{}: bytes do not match their SHA-256", m.display()));
-                        continue;
-                    }
-                    rec.assets.push((meta, bytes));
+                    rec.assets.push(meta);
                 }
             }
             if let Ok(rd) = fs::read_dir(dir.join("scenes")) {
@@ -551,14 +559,14 @@ mod tests {
         let Loaded { tenants, skipped } = store.load().unwrap();
         assert!(skipped.is_empty(), "{skipped:?}");
         assert_eq!(tenants.len(), 1);
-        assert_eq!(tenants[0].1.assets, vec![(meta, b"abc".to_vec())]);
+        assert_eq!(tenants[0].1.assets, vec![meta.clone()]);
+        assert_eq!(store.read_asset(&t, &meta.sha256).unwrap(), b"abc");
         assert!(!dir.join("tenants/alice/scenes/half.json.tmp").exists());
-        // Bytes that no longer match their hash are not loaded.
+        // Bytes that no longer match their hash are not read back.
         let bin = dir.join(format!("tenants/alice/assets/{}.bin", sha256_hex(b"abc")));
         fs::write(bin, b"abd").unwrap();
-        let Loaded { tenants, skipped } = store.load().unwrap();
-        assert!(tenants[0].1.assets.is_empty());
-        assert_eq!(skipped.len(), 1);
+        let e = store.read_asset(&t, &meta.sha256).unwrap_err();
+        assert_eq!(e.kind(), io::ErrorKind::InvalidData);
         let _ = fs::remove_dir_all(&dir);
     }
 }

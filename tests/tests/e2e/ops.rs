@@ -30,7 +30,7 @@ async fn http1(
     Ok((parts.status, parts.headers, body))
 }
 
-async fn scrape(addr: &str) -> String {
+pub(super) async fn scrape(addr: &str) -> String {
     let req = Request::get(format!("http://{addr}/metrics"))
         .header("host", addr)
         .body(Full::new(Bytes::new()))
@@ -84,7 +84,7 @@ fn parse_exposition(text: &str) -> BTreeMap<String, Vec<Sample>> {
 }
 
 /// The value of the sample `name` whose labels include all of `want`, if exactly one does.
-fn sample(text: &str, name: &str, want: &[(&str, &str)]) -> Option<f64> {
+pub(super) fn sample(text: &str, name: &str, want: &[(&str, &str)]) -> Option<f64> {
     let all = parse_exposition(text);
     let matching: Vec<f64> = all
         .get(name)?

@@ -548,3 +548,76 @@ fn requests_over_the_cost_caps_are_refused_naming_the_cap() {
         assert!(e.to_string().contains("request message too large"), "{e}");
     });
 }
+
+#[test]
+fn evicted_assets_are_reloaded_from_the_store_once() {
+    let dir = {
+        let mut b = [0u8; 8];
+        getrandom::fill(&mut b).unwrap();
+        let name: String = b.iter().map(|x| format!("{x:02x}")).collect();
+        TempDir(std::env::temp_dir().join(format!("viswarp-cache-{name}")))
+    };
+    let data = dir.0.to_str().unwrap().to_owned();
+    // A cache of 0 bytes keeps no parsed asset that nothing else holds.
+    let args = [
+        "--data-dir",
+        &data,
+        "--asset-cache-mib",
+        "0",
+        "--metrics-listen",
+        "127.0.0.1:0",
+    ];
+    let character = viswarp_engine::scene::builtin::FILES
+        .iter()
+        .find(|f| f.name == "character.glb")
+        .unwrap()
+        .bytes
+        .to_vec();
+    let server = ServerProcess::start_with(&args).unwrap();
+    let metrics = server.metrics_addr.clone().unwrap();
+    let reloads = |text: &str| super::ops::sample(text, "viswarp_asset_reloads_total", &[]);
+    rt().block_on(async {
+        let client = server.client().await.unwrap();
+        let before = reloads(&super::ops::scrape(&metrics).await).unwrap();
+        let up = client
+            .upload_asset("mine.glb", pb::AssetFormat::Glb, character)
+            .await
+            .unwrap();
+        let info = up.asset.unwrap();
+        // Listing and describing never parse.
+        assert_eq!(
+            client.get_asset(&info.id).await.unwrap().joints,
+            info.joints
+        );
+        let scene = |id: &str| pb::CreateSceneRequest {
+            scene: Some(pb::Scene {
+                id: id.into(),
+                character_asset_id: info.id.clone(),
+                environment_asset_ids: vec!["builtin:env_pillar.glb".into()],
+                ..Default::default()
+            }),
+            copy_from_scene_id: String::new(),
+        };
+        let count = |text: String| reloads(&text).unwrap() - before;
+        assert_eq!(count(super::ops::scrape(&metrics).await), 0.0);
+        // The first scene parses the evicted asset again; the second finds the copy
+        // the first holds.
+        let a = client.create_scene(scene("a")).await.unwrap();
+        assert_eq!(count(super::ops::scrape(&metrics).await), 1.0);
+        let b = client.create_scene(scene("b")).await.unwrap();
+        assert_eq!(count(super::ops::scrape(&metrics).await), 1.0);
+        assert_eq!(a.parts, b.parts);
+        let mut req = super::estimate_req("a", &["head"], &[pb::FeatureKind::Coverage]);
+        req.scene_id = "a".into();
+        let va = client.estimate_features(req.clone()).await.unwrap();
+        // With both scenes gone nothing holds it: the next use reloads it, and the
+        // reloaded asset evaluates exactly as the first copy did.
+        client.delete_scene("a").await.unwrap();
+        client.delete_scene("b").await.unwrap();
+        client.create_scene(scene("a")).await.unwrap();
+        assert_eq!(count(super::ops::scrape(&metrics).await), 2.0);
+        let vb = client.estimate_features(req).await.unwrap();
+        assert_eq!(va.values, vb.values);
+        assert!(va.values[0].perceived_pixels > 0);
+    });
+}

@@ -1,6 +1,5 @@
 //! GetAsset: one asset's description by id.
 use super::super::auth::Tenant;
-use super::super::reply::asset_info;
 use super::super::state::{shown, State};
 use super::super::status::{invalid, not_found, Result};
 use std::sync::Arc;
@@ -17,9 +16,7 @@ pub(super) async fn get_asset(
         return Err(invalid("asset_id", "is required"));
     }
     let a = state
-        .asset(&tenant, id)
+        .asset_info(&tenant, id)
         .ok_or_else(|| not_found("asset_id", format!("asset '{}' not found", shown(id))))?;
-    Ok(Response::new(pb::GetAssetResponse {
-        asset: Some(asset_info(&a)),
-    }))
+    Ok(Response::new(pb::GetAssetResponse { asset: Some(a) }))
 }

@@ -1,6 +1,5 @@
 //! ListAssets: every asset, or those of one format.
 use super::super::auth::Tenant;
-use super::super::reply::{asset_infos, format_code};
 use super::super::state::State;
 use super::super::status::Result;
 use std::sync::Arc;
@@ -13,9 +12,8 @@ pub(super) async fn list_assets(
 ) -> Result<Response<pb::ListAssetsResponse>> {
     let tenant = Tenant::of(&request);
     let want = request.get_ref().format;
-    let assets = asset_infos(&state.assets(&tenant), |a| {
-        want == 0 || format_code(a.format) == want
-    });
+    let mut assets = state.asset_infos(&tenant);
+    assets.retain(|a| want == 0 || a.format == want);
     Ok(Response::new(pb::ListAssetsResponse {
         assets,
         next_page_token: String::new(),

@@ -3,7 +3,6 @@
 //! threads and stored content-addressed (`sha256:<hex>`).
 use super::super::auth::Tenant;
 use super::super::parse;
-use super::super::reply::asset_info;
 use super::super::state::State;
 use super::super::status::{engine_status, invalid, Fields, Result};
 use super::super::store::AssetMeta;
@@ -135,7 +134,7 @@ pub(super) async fn upload_asset(
     let id = format!("sha256:{sha}");
     if let Some(existing) = state.existing_asset(&tenant, &id, bytes.len() as u64, &meta)? {
         return Ok(Response::new(pb::UploadAssetResponse {
-            asset: Some(asset_info(&existing)),
+            asset: Some(existing),
             already_existed: true,
         }));
     }
@@ -151,7 +150,7 @@ pub(super) async fn upload_asset(
     .await
     .map_err(|e| Status::internal(format!("import task failed: {e}")))??;
     Ok(Response::new(pb::UploadAssetResponse {
-        asset: Some(asset_info(&rec)),
+        asset: Some(rec),
         already_existed: already,
     }))
 }

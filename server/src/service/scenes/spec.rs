@@ -2,8 +2,8 @@
 //! shared by CreateScene and UpdateScene.
 use super::super::auth::Tenant;
 use super::super::parse;
-use super::super::state::{shown, State};
-use super::super::status::{invalid, not_found, Result};
+use super::super::state::State;
+use super::super::status::{invalid, Result};
 use std::sync::Arc;
 use viswarp_engine::scene::library::AssetRecord;
 use viswarp_engine::scene::{CameraDescriptor, PropSpec};
@@ -19,9 +19,7 @@ pub(super) fn asset(
     if id.is_empty() {
         return Err(invalid(field, "is required"));
     }
-    state
-        .asset(tenant, id)
-        .ok_or_else(|| not_found(field, format!("asset '{}' not found", shown(id))))
+    state.asset(tenant, id, field)
 }
 
 /// `[a-z0-9_-]{1,64}`.

@@ -10,8 +10,8 @@ use super::super::metrics;
 use super::super::parse;
 use super::super::reply;
 use super::super::run_blocking;
-use super::super::state::{shown, State};
-use super::super::status::{engine_status, invalid, not_found, Fields, Result};
+use super::super::state::State;
+use super::super::status::{engine_status, invalid, Fields, Result};
 use super::config::{self, prepare, Prepared};
 use glam::Vec3;
 use std::sync::Arc;
@@ -163,13 +163,7 @@ fn clip_plan(state: &State, tenant: &Tenant, req: &pb::WarpClipRequest) -> Resul
         None
     } else {
         parse::name_field(&req.clip_asset_id, "clip_asset_id")?;
-        let found = state.asset(tenant, &req.clip_asset_id);
-        Some(found.ok_or_else(|| {
-            not_found(
-                "clip_asset_id",
-                format!("asset '{}' not found", shown(&req.clip_asset_id)),
-            )
-        })?)
+        Some(state.asset(tenant, &req.clip_asset_id, "clip_asset_id")?)
     };
     let c = req
         .config
