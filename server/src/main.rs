@@ -10,6 +10,7 @@ use std::sync::Arc;
 use std::time::Duration;
 use tracing_subscriber::EnvFilter;
 use viswarp_server::service::auth::TokenTable;
+use viswarp_server::service::connection::ConnectionLimits;
 use viswarp_server::service::quotas::QuotaTable;
 use viswarp_server::service::serve_with_metrics;
 use viswarp_server::service::TlsFiles;
@@ -90,6 +91,17 @@ struct Args {
     /// Per-tenant quotas, TOML (`[quotas]` for all, `[tenants.NAME]` to override one).
     #[arg(long, env = "VISWARP_CONFIG")]
     config: Option<PathBuf>,
+    /// A connection that has not sent its HTTP/2 preface (or finished its TLS handshake)
+    /// this long after it was accepted is closed, milliseconds.
+    #[arg(long, default_value_t = 10_000)]
+    handshake_timeout_ms: u64,
+    /// A connection that sends nothing for this long is closed, seconds (live HTTP/2
+    /// clients answer the server's keepalive pings every 30 s).
+    #[arg(long, default_value_t = 300)]
+    idle_timeout_s: u64,
+    /// Connections open at once; one more is closed as soon as it is accepted.
+    #[arg(long, default_value_t = 4096)]
+    max_connections: usize,
     /// On SIGTERM / Ctrl-C, how long open streams may drain before they end with
     /// UNAVAILABLE and the process exits, milliseconds.
     #[arg(long, default_value_t = 3000)]
@@ -184,6 +196,11 @@ async fn run(args: Args) -> anyhow::Result<()> {
         tls,
         data_dir: (!args.ephemeral).then(|| args.data_dir.clone()),
         asset_cache_bytes: args.asset_cache_mib.saturating_mul(1024 * 1024),
+        connections: ConnectionLimits {
+            handshake: Duration::from_millis(args.handshake_timeout_ms),
+            idle: Duration::from_secs(args.idle_timeout_s),
+            max_connections: args.max_connections.max(1),
+        },
     };
     let shutdown = async {
         let ctrl_c = tokio::signal::ctrl_c();

@@ -14,6 +14,7 @@
 pub mod asset_cache;
 mod assets;
 pub mod auth;
+pub mod connection;
 mod deadline;
 mod fair;
 #[doc(hidden)]
@@ -37,7 +38,6 @@ use std::future::Future;
 use std::sync::Arc;
 use std::time::Duration;
 use tokio::net::TcpListener;
-use tokio_stream::wrappers::TcpListenerStream;
 use viswarp_proto::v1::{
     asset_service_server::AssetServiceServer, perception_service_server::PerceptionServiceServer,
     scene_service_server::SceneServiceServer, warp_service_server::WarpServiceServer,
@@ -79,6 +79,9 @@ pub struct ServerConfig {
     /// first, reloaded from the data directory when next needed); assets a scene uses
     /// stay in memory through the scene. Without a data directory nothing is evicted.
     pub asset_cache_bytes: u64,
+    /// How long a connection may take to start and stay silent, and how many may be
+    /// open at once.
+    pub connections: connection::ConnectionLimits,
 }
 
 /// PEM contents of the server's TLS identity, and the CA that client certificates must
@@ -111,6 +114,7 @@ impl Default for ServerConfig {
             tls: None,
             data_dir: None,
             asset_cache_bytes: asset_cache::DEFAULT_ASSET_CACHE_BYTES,
+            connections: connection::ConnectionLimits::default(),
         }
     }
 }
@@ -361,7 +365,9 @@ pub async fn serve_with_metrics(
         .max_concurrent_streams(Some(256));
     if let Some(t) = &config.tls {
         use tonic::transport::{Certificate, Identity, ServerTlsConfig};
-        let mut tls = ServerTlsConfig::new().identity(Identity::from_pem(&t.cert_pem, &t.key_pem));
+        let mut tls = ServerTlsConfig::new()
+            .identity(Identity::from_pem(&t.cert_pem, &t.key_pem))
+            .timeout(config.connections.handshake);
         if let Some(ca) = &t.client_ca_pem {
             tls = tls.client_ca_root(Certificate::from_pem(ca));
         }
@@ -401,7 +407,8 @@ pub async fn serve_with_metrics(
             },
             authenticate,
         ));
-    let server = router.serve_with_incoming_shutdown(TcpListenerStream::new(listener), async {
+    let incoming = connection::GuardedIncoming::new(listener, config.connections);
+    let server = router.serve_with_incoming_shutdown(incoming, async {
         let _ = stop_rx.await;
     });
     ready();

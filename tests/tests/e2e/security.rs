@@ -621,3 +621,72 @@ fn evicted_assets_are_reloaded_from_the_store_once() {
         assert!(va.values[0].perceived_pixels > 0);
     });
 }
+
+/// Waits up to 5 s for the server to close `s`: `true` when it did (EOF or reset).
+fn closed_by_server(s: &mut std::net::TcpStream) -> bool {
+    use std::io::Read;
+    s.set_read_timeout(Some(std::time::Duration::from_secs(5)))
+        .unwrap();
+    let mut b = [0u8; 64];
+    loop {
+        match s.read(&mut b) {
+            Ok(0) => return true,
+            // The server may write its SETTINGS frame before closing.
+            Ok(_) => continue,
+            Err(e) if e.kind() == std::io::ErrorKind::ConnectionReset => return true,
+            Err(_) => return false,
+        }
+    }
+}
+
+#[test]
+fn silent_connections_are_closed_and_counted() {
+    use std::net::TcpStream;
+    // Silent sockets (no preface) are closed after the handshake timeout.
+    let server = ServerProcess::start_with(&["--handshake-timeout-ms", "300"]).unwrap();
+    let mut silent: Vec<TcpStream> = (0..50)
+        .map(|_| TcpStream::connect(&server.addr).unwrap())
+        .collect();
+    let closed = silent.iter_mut().map(closed_by_server).filter(|c| *c).count();
+    assert_eq!(
+        closed, 50,
+        "every silent connection is closed by the server"
+    );
+    // A client that speaks is served as before.
+    rt().block_on(async {
+        let c = server.client().await.unwrap();
+        assert!(!c.list_builtins().await.unwrap().scenes.is_empty());
+    });
+    drop(server);
+
+    // Past the connection cap a new connection is closed at once; when one closes,
+    // its slot is free again.
+    let server =
+        ServerProcess::start_with(&["--max-connections", "4", "--handshake-timeout-ms", "60000"])
+            .unwrap();
+    let held: Vec<TcpStream> = (0..4)
+        .map(|_| TcpStream::connect(&server.addr).unwrap())
+        .collect();
+    let mut fifth = TcpStream::connect(&server.addr).unwrap();
+    assert!(
+        closed_by_server(&mut fifth),
+        "the fifth connection is refused"
+    );
+    drop(held);
+    rt().block_on(async {
+        let mut served = None;
+        for _ in 0..50 {
+            if let Ok(c) = server.client().await {
+                if let Ok(b) = c.list_builtins().await {
+                    served = Some(b);
+                    break;
+                }
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+        }
+        assert!(
+            served.is_some(),
+            "slots are released when connections close"
+        );
+    });
+}
