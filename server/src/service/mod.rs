@@ -15,6 +15,7 @@ pub mod asset_cache;
 mod assets;
 pub mod auth;
 pub mod connection;
+mod lanes;
 mod deadline;
 mod fair;
 #[doc(hidden)]
@@ -259,15 +260,17 @@ fn restore(state: &State) -> Result<(), ServeError> {
     Ok(())
 }
 
-/// Runs CPU-bound work for `tenant` off the async runtime, bounded by the tenant's and
-/// the server's evaluation semaphores.
+/// Runs CPU-bound work for `tenant` off the async runtime, in the lane its `cost`
+/// (pixel·evaluations) picks, bounded by the tenant's and the lane's permits.
 async fn run_blocking<T: Send + 'static>(
     state: &State,
     tenant: &auth::Tenant,
+    cost: u64,
     f: impl FnOnce() -> T + Send + 'static,
 ) -> Result<T, tonic::Status> {
-    let _permit = state.evaluation_permit(tenant).await;
-    tokio::task::spawn_blocking(f)
+    let (_permit, lane) = state.evaluation_permit(tenant, cost).await;
+    let pool = lane.pool();
+    tokio::task::spawn_blocking(move || pool.install(f))
         .await
         .map_err(|e| tonic::Status::internal(format!("evaluation task failed: {e}")))
 }

@@ -6,7 +6,8 @@
 //! things, and another tenant's id is simply not found (existence is not leaked).
 use super::asset_cache::{AssetCache, CacheFigures};
 use super::auth::{random_session_id, Tenant};
-use super::fair::{FairPermit, FairPermits};
+use super::fair::FairPermit;
+use super::lanes::{Lane, Lanes};
 use super::parse::ResolvedFeature;
 use super::quotas::{QuotaTable, Quotas};
 use super::reply::asset_info;
@@ -49,6 +50,11 @@ pub fn shown(id: &str) -> String {
 /// A warp session and what its frames need.
 pub struct SessionSlot {
     pub tenant: Tenant,
+    /// Evaluations one frame runs per pixel (its units and iterations): with the
+    /// frame's raster, the cost that picks its lane.
+    pub evaluations_per_pixel: u64,
+    /// Pixels of the last frame's camera (the next frame's when it gives none).
+    pub last_pixels: AtomicU64,
     inner: Mutex<SessionInner>,
 }
 
@@ -76,6 +82,8 @@ impl SessionSlot {
     ) -> SessionSlot {
         SessionSlot {
             tenant,
+            evaluations_per_pixel: 1,
+            last_pixels: AtomicU64::new(0),
             inner: Mutex::new(SessionInner {
                 session,
                 scene,
@@ -180,8 +188,9 @@ pub struct State {
     builtin_assets: AssetLibrary,
     builtin_scenes: Vec<Arc<Scene>>,
     tenants: RwLock<HashMap<Tenant, TenantData>>,
-    /// The server's evaluation slots, shared round-robin between waiting tenants.
-    evaluations: FairPermits,
+    /// The server's evaluation slots and threads, a lane for cheap requests and one for
+    /// the rest, each shared round-robin between waiting tenants.
+    lanes: Lanes,
     pub quotas: QuotaTable,
     /// Counter behind generated `scene-<n>` ids.
     next_scene_id: AtomicU64,
@@ -207,7 +216,7 @@ impl State {
             builtin_assets: lib,
             builtin_scenes: scenes.into_iter().map(Arc::new).collect(),
             tenants: RwLock::new(HashMap::new()),
-            evaluations: FairPermits::new(max_concurrent_evaluations),
+            lanes: Lanes::new(max_concurrent_evaluations),
             quotas,
             next_scene_id: AtomicU64::new(0),
             sessions: Mutex::new(HashMap::new()),
@@ -249,11 +258,13 @@ impl State {
 
     // ---------------------------------------------------------------- evaluations
 
-    /// A slot to run one evaluation for `tenant`: within its quota, handed out
-    /// round-robin between the tenants waiting.
-    pub async fn evaluation_permit(&self, tenant: &Tenant) -> FairPermit {
+    /// A slot to run one evaluation costing `cost` pixel·evaluations for `tenant`, and
+    /// the lane it runs in: within its quota, handed out round-robin between the tenants
+    /// waiting in that lane.
+    pub async fn evaluation_permit(&self, tenant: &Tenant, cost: u64) -> (FairPermit, &Lane) {
         let cap = self.quotas_of(tenant).evaluations;
-        self.evaluations.acquire(tenant, cap).await
+        let lane = self.lanes.of(cost);
+        (lane.permit(tenant, cap).await, lane)
     }
 
     // ---------------------------------------------------------------- assets

@@ -690,3 +690,81 @@ fn silent_connections_are_closed_and_counted() {
         );
     });
 }
+
+/// `VmRSS` and `VmHWM` (peak) of process `pid`, MiB.
+fn rss_mib(pid: u32) -> (f64, f64) {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap();
+    let field = |name: &str| {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(name))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse::<f64>().ok())
+            .map(|kb| kb / 1024.0)
+            .unwrap()
+    };
+    (field("VmRSS:"), field("VmHWM:"))
+}
+
+#[test]
+fn held_open_uploads_stay_within_the_memory_bound() {
+    use pb::upload_asset_request::Msg;
+    const UPLOADS: usize = 100;
+    let server = ServerProcess::start_with(&["--metrics-listen", "127.0.0.1:0"]).unwrap();
+    let metrics = server.metrics_addr.clone().unwrap();
+    let (idle_rss, _) = rss_mib(server.pid());
+    rt().block_on(async {
+        let mut clients = Vec::new();
+        for _ in 0..10 {
+            clients.push(server.client().await.unwrap());
+        }
+        // Each upload declares 64 MiB, sends 1 MiB and then holds its stream open.
+        let tasks: Vec<_> = (0..UPLOADS)
+            .map(|k| {
+                let c = clients[k % clients.len()].clone();
+                tokio::spawn(async move {
+                    let mut msgs = vec![pb::UploadAssetRequest {
+                        msg: Some(Msg::Header(pb::UploadAssetHeader {
+                            name: format!("big{k}.glb"),
+                            format: pb::AssetFormat::Glb as i32,
+                            total_size_bytes: 64 * 1024 * 1024,
+                            sha256: None,
+                            options: None,
+                        })),
+                    }];
+                    msgs.extend((0..16).map(|_| pb::UploadAssetRequest {
+                        msg: Some(Msg::Chunk(vec![k as u8; 64 * 1024])),
+                    }));
+                    let stream = tokio_stream::StreamExt::chain(
+                        tokio_stream::iter(msgs),
+                        tokio_stream::pending(),
+                    );
+                    let _ = c.assets().upload_asset(c.request(stream)).await;
+                })
+            })
+            .collect();
+        // Wait until the server holds every upload's megabyte.
+        let want = (UPLOADS * 1024 * 1024) as f64;
+        let mut held = 0.0;
+        for _ in 0..200 {
+            let text = super::ops::scrape(&metrics).await;
+            held = super::ops::sample(&text, "viswarp_upload_bytes_in_flight", &[]).unwrap();
+            if held >= want {
+                break;
+            }
+            tokio::time::sleep(std::time::Duration::from_millis(100)).await;
+        }
+        assert_eq!(held, want, "the server holds each upload's 1 MiB, no more");
+        let (rss, peak) = rss_mib(server.pid());
+        println!(
+            "{UPLOADS} uploads declaring 64 MiB, 1 MiB sent each: server RSS {rss:.0} MiB \
+             (peak {peak:.0} MiB; {idle_rss:.0} MiB before)"
+        );
+        assert!(peak <= 300.0, "peak RSS {peak:.0} MiB over 300 MiB");
+        for t in tasks {
+            t.abort();
+        }
+        // The server is unharmed.
+        let c = server.client().await.unwrap();
+        assert!(!c.list_builtins().await.unwrap().scenes.is_empty());
+    });
+}

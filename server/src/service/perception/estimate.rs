@@ -36,7 +36,8 @@ pub(super) async fn estimate_features(
     let queries: Vec<_> = features.iter().map(|f| f.query).collect();
     let return_mask = req.return_mask;
     let parts = scene.parts.clone();
-    let (eval, mask) = run_blocking(state, &tenant, move || {
+    let cost = camera.pixel_count() as u64;
+    let (eval, mask) = run_blocking(state, &tenant, cost, move || {
         let scene = parse::with_changes(scene, &changes, "scene_changes")?;
         let options = EvalOptions::cancellable(&token);
         let eval = evaluate_with(

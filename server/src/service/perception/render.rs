@@ -77,7 +77,8 @@ pub(super) async fn render(
             }
         })
         .collect();
-    let (images, ms) = run_blocking(state, &tenant, move || {
+    let cost = camera.pixel_count() as u64;
+    let (images, ms) = run_blocking(state, &tenant, cost, move || {
         let t0 = std::time::Instant::now();
         let scene = parse::with_changes(scene, &changes, "scene_changes")?;
         let samples = trace_frame(&scene, &locals, &camera, &token).map_err(engine)?;

@@ -40,11 +40,13 @@ pub(super) async fn warp_clip(
     let req = request.into_inner();
     let mut reply = if req.clip_asset_id.is_empty() {
         let plan = clip_plan(state, &tenant, &req)?;
-        run_blocking(state, &tenant, move || run_clip(plan, &token)).await??
+        let cost = plan.cost;
+        run_blocking(state, &tenant, cost, move || run_clip(plan, &token)).await??
     } else {
         // Retargeting the asset's clip is CPU work too: keep it off the async threads.
         let (st, t) = (state.clone(), tenant.clone());
-        run_blocking(state, &tenant, move || {
+        // Its cost is known only after the retargeting: the main lane.
+        run_blocking(state, &tenant, u64::MAX, move || {
             clip_plan(&st, &t, &req).and_then(|plan| run_clip(plan, &token))
         })
         .await??
@@ -59,6 +61,8 @@ pub(super) async fn warp_clip(
 
 /// A validated `WarpClip` request.
 struct ClipPlan {
+    /// Pixel·evaluations over all frames.
+    cost: u64,
     prepared: Prepared,
     /// The clip to warp, on the scene's character.
     clip: Clip,
@@ -287,6 +291,7 @@ fn clip_plan(state: &State, tenant: &Tenant, req: &pb::WarpClipRequest) -> Resul
     }
     let changes = parse::scene_changes(req.scene_changes.as_ref(), "scene_changes")?;
     Ok(ClipPlan {
+        cost: total,
         prepared,
         clip,
         changes,
@@ -309,6 +314,7 @@ fn run_clip(plan: ClipPlan, cancel: &Cancel) -> Result<pb::WarpClipResponse> {
         rate_hz,
         times,
         start_s,
+        cost: _,
     } = plan;
     let fields = clip_fields();
     let scene = parse::with_changes(prepared.scene, &changes, "scene_changes")?;

@@ -102,7 +102,9 @@ pub(super) fn open(
 ) -> Result<(String, Arc<SessionSlot>, pb::WarpSessionStarted)> {
     let p = prepare(state, tenant, c)?;
     let session = config::session(p.config)?;
-    let slot = SessionSlot::new(tenant.clone(), session, p.scene, p.resolved, p.idle);
+    let evaluations = config::frame_cost(&session.config, 1);
+    let mut slot = SessionSlot::new(tenant.clone(), session, p.scene, p.resolved, p.idle);
+    slot.evaluations_per_pixel = evaluations;
     let (id, slot) = state.open_session(slot)?;
     Ok((
         id.clone(),
@@ -137,6 +139,8 @@ fn frame(slot: &SessionSlot, f: &pb::WarpFrame, cancel: Cancel) -> Result<pb::Wa
         (given, _) => parse::camera_or_default(&stored, given.as_ref(), "frame.camera")?,
     };
     config::check_frame_cost(&st.session.config, camera.pixel_count())?;
+    slot.last_pixels
+        .store(camera.pixel_count() as u64, std::sync::atomic::Ordering::Relaxed);
     if !(f.dt_s.is_finite() && f.dt_s >= 0.0) {
         return Err(invalid(
             "frame.dt_s",
@@ -250,7 +254,23 @@ pub(super) async fn run_frame(
 ) -> Result<pb::WarpFrameResult, Status> {
     let tenant = slot.tenant.clone();
     let token = cancel.token();
-    let r = run_blocking(state, &tenant, move || frame(&slot, &f, token)).await?;
+    let cost = frame_cost_estimate(&slot, &f);
+    let r = run_blocking(state, &tenant, cost, move || frame(&slot, &f, token)).await?;
     drop(cancel);
     r
+}
+
+/// What `f` will cost, before it is validated: its camera's raster (or the last frame's;
+/// the default raster's on the first) × the session's evaluations per pixel.
+fn frame_cost_estimate(slot: &SessionSlot, f: &pb::WarpFrame) -> u64 {
+    let default = (super::super::DEFAULT_RASTER * super::super::DEFAULT_RASTER) as u64;
+    let pixels = match &f.camera {
+        Some(c) if c.width_px > 0 && c.height_px > 0 => c.width_px as u64 * c.height_px as u64,
+        Some(_) => default,
+        None => match slot.last_pixels.load(std::sync::atomic::Ordering::Relaxed) {
+            0 => default,
+            n => n,
+        },
+    };
+    pixels.saturating_mul(slot.evaluations_per_pixel)
 }
