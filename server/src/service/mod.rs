@@ -15,11 +15,11 @@ pub mod asset_cache;
 mod assets;
 pub mod auth;
 pub mod connection;
-mod lanes;
 mod deadline;
 mod fair;
 #[doc(hidden)]
 pub mod fuzz;
+mod lanes;
 pub mod metrics;
 mod parse;
 mod perception;

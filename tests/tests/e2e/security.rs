@@ -647,7 +647,11 @@ fn silent_connections_are_closed_and_counted() {
     let mut silent: Vec<TcpStream> = (0..50)
         .map(|_| TcpStream::connect(&server.addr).unwrap())
         .collect();
-    let closed = silent.iter_mut().map(closed_by_server).filter(|c| *c).count();
+    let closed = silent
+        .iter_mut()
+        .map(closed_by_server)
+        .filter(|c| *c)
+        .count();
     assert_eq!(
         closed, 50,
         "every silent connection is closed by the server"

@@ -139,8 +139,10 @@ fn frame(slot: &SessionSlot, f: &pb::WarpFrame, cancel: Cancel) -> Result<pb::Wa
         (given, _) => parse::camera_or_default(&stored, given.as_ref(), "frame.camera")?,
     };
     config::check_frame_cost(&st.session.config, camera.pixel_count())?;
-    slot.last_pixels
-        .store(camera.pixel_count() as u64, std::sync::atomic::Ordering::Relaxed);
+    slot.last_pixels.store(
+        camera.pixel_count() as u64,
+        std::sync::atomic::Ordering::Relaxed,
+    );
     if !(f.dt_s.is_finite() && f.dt_s >= 0.0) {
         return Err(invalid(
             "frame.dt_s",
