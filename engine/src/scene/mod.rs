@@ -25,5 +25,8 @@ pub use descriptor::{
 };
 pub use model::Scene;
 pub use pose::{BvhUpdate, CharacterBvh, PoseTimes, PosedCharacter, Prop};
-pub use spec::{default_camera, NodeOverride, PropSpec, SceneChanges, SceneSpec, MAX_LIGHTS};
+pub use spec::{
+    default_camera, NodeOverride, PropSpec, SceneChanges, SceneSpec, MAX_LIGHTS,
+    MAX_SCENE_TRIANGLES,
+};
 pub use static_model::{triangle_over, StaticModel};

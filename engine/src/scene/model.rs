@@ -6,7 +6,7 @@ use super::character::{joint_parts, CharacterModel};
 use super::clip_assets::{self, retargeted_clips};
 use super::environment::bake_environment;
 use super::pose::{self, BvhUpdate, CharacterBvh, PoseTimes, PosedCharacter, Prop};
-use super::spec::{SceneChanges, SceneSpec, MAX_ENVIRONMENTS, MAX_PROPS};
+use super::spec::{SceneChanges, SceneSpec, MAX_ENVIRONMENTS, MAX_PROPS, MAX_SCENE_TRIANGLES};
 use super::CameraDescriptor;
 use crate::error::{EngineError, Input, InputPath, Result};
 use crate::rig::roles::{find_roles, RoleMap};
@@ -94,6 +94,26 @@ impl Scene {
             return Err(EngineError::invalid(
                 Input::Scene.field("environments"),
                 format!("at most {MAX_ENVIRONMENTS} environment assets"),
+            ));
+        }
+        let triangles = character.triangle_count()
+            + spec
+                .props
+                .iter()
+                .map(|p| p.asset.triangle_count())
+                .sum::<usize>()
+            + spec
+                .environments
+                .iter()
+                .map(|e| e.triangle_count())
+                .sum::<usize>();
+        if triangles > MAX_SCENE_TRIANGLES {
+            return Err(EngineError::invalid(
+                Input::Scene,
+                format!(
+                    "{triangles} triangles in character, props and environments: a scene \
+                     holds at most {MAX_SCENE_TRIANGLES}"
+                ),
             ));
         }
         let (roles, joint_part) = if spec.role_overrides.is_empty() {

@@ -17,6 +17,8 @@ pub const MAX_LIGHTS: usize = 32;
 pub const MAX_PROPS: usize = 32;
 /// Environment assets per scene.
 pub const MAX_ENVIRONMENTS: usize = 16;
+/// Triangles of a whole scene: character, props and environments, after instancing.
+pub const MAX_SCENE_TRIANGLES: usize = 2_000_000;
 /// Node transforms in one set of changes.
 pub const MAX_NODE_TRANSFORMS: usize = 256;
 

@@ -14,6 +14,7 @@ mod mocap;
 mod retarget;
 mod roles;
 mod scenarios;
+mod scene;
 mod step;
 mod units;
 

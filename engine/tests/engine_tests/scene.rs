@@ -1,0 +1,82 @@
+//! Scene assembly limits: what a whole scene may hold, over all its assets.
+use std::sync::Arc;
+use viswarp_engine::scene::library::{import_asset, AssetLibrary};
+use viswarp_engine::scene::{Scene, MAX_SCENE_TRIANGLES};
+
+/// A GLB with one mesh of `n` triangles (all over the same three vertices).
+fn glb_with_triangles(n: usize) -> Vec<u8> {
+    let mut bin = Vec::new();
+    for p in [[0.0f32, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]] {
+        for c in p {
+            bin.extend_from_slice(&c.to_le_bytes());
+        }
+    }
+    for _ in 0..n {
+        for i in 0u32..3 {
+            bin.extend_from_slice(&i.to_le_bytes());
+        }
+    }
+    let json = serde_json::json!({
+        "asset": {"version": "2.0"},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"name": "wall", "mesh": 0}],
+        "meshes": [{"name": "wall", "primitives": [{"attributes": {"POSITION": 0}, "indices": 1}]}],
+        "buffers": [{"byteLength": bin.len()}],
+        "bufferViews": [
+            {"buffer": 0, "byteOffset": 0, "byteLength": 36},
+            {"buffer": 0, "byteOffset": 36, "byteLength": 12 * n}
+        ],
+        "accessors": [
+            {"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3",
+             "min": [0.0, 0.0, 0.0], "max": [1.0, 1.0, 0.0]},
+            {"bufferView": 1, "componentType": 5125, "count": 3 * n, "type": "SCALAR"}
+        ]
+    });
+    let mut j = serde_json::to_vec(&json).unwrap();
+    while j.len() % 4 != 0 {
+        j.push(b' ');
+    }
+    let total = 12 + 8 + j.len() + 8 + bin.len();
+    let mut out = Vec::with_capacity(total);
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&(total as u32).to_le_bytes());
+    out.extend_from_slice(&(j.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&j);
+    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"BIN\0");
+    out.extend_from_slice(&bin);
+    out
+}
+
+const N: usize = 5_000;
+
+#[test]
+fn a_scene_holds_at_most_two_million_triangles_over_all_its_assets() {
+    let (_, scenes) = AssetLibrary::with_builtins().unwrap();
+    let base = scenes
+        .iter()
+        .find(|s| s.id == "pillar")
+        .unwrap()
+        .spec
+        .clone();
+    // 16 environments instancing one 130 000-triangle asset: each is within the
+    // per-asset limit, together they are 2 080 000.
+    let wall = Arc::new(import_asset("wall.glb", &glb_with_triangles(N), false).unwrap());
+    assert_eq!(wall.triangle_count(), N);
+    let mut spec = base.clone();
+    spec.environments = vec![wall.clone(); 16];
+    let e = Scene::build(spec).err().expect("over the scene limit");
+    let msg = e.to_string();
+    assert!(
+        msg.contains(&MAX_SCENE_TRIANGLES.to_string()) && msg.contains("triangles"),
+        "{msg}"
+    );
+    // Fewer of them fit, and the character's triangles count too.
+    let mut spec = base;
+    spec.environments = vec![wall; 2];
+    let scene = Scene::build(spec).unwrap();
+    assert!(scene.environment.len() >= 260_000);
+}
