@@ -22,7 +22,7 @@ use viswarp_engine::control::{ControllerParams, Target, TargetKind};
 use viswarp_engine::eval::{evaluate_with, EvalOptions, FeatureQuery, StepEvaluator, StepRequest};
 use viswarp_engine::features::FeatureKind;
 use viswarp_engine::rig::apply_units;
-use viswarp_engine::rig::{standard_units, Transform};
+use viswarp_engine::rig::{standard_units, MorphWeights, Transform};
 use viswarp_engine::scene::library::AssetLibrary;
 use viswarp_engine::scene::{Scene, SceneChanges};
 use viswarp_engine::session::{FrameResult, Mode, SessionConfig, TargetFeature, WarpSession};
@@ -132,6 +132,7 @@ fn textbook_step(scene: &Scene, m: &[Transform], cam: &Camera, s: &WarpSession) 
         .evaluate(&StepRequest {
             scene,
             animation: m,
+            morph: MorphWeights::defaults(),
             units,
             omega: &omega,
             h,
@@ -189,6 +190,7 @@ fn table(
         let req = StepRequest {
             scene,
             animation: m,
+            morph: MorphWeights::defaults(),
             units: &fast.config.units,
             omega: &omega,
             h: fast.config.params.h_rad,

@@ -552,7 +552,8 @@ pub fn units(scene: &Scene, list: &[StandardUnit]) -> Result<Vec<WarpUnit>> {
         .collect()
 }
 
-/// m(t) of `clip` at each of `times` (looping).
+/// m(t) of `clip` at each of `times` (looping), joint transforms: the case studies'
+/// built-in character has no morph targets.
 pub fn clip_poses(scene: &Scene, clip: &str, times: &[f32]) -> Result<Vec<Vec<Transform>>> {
     let c = scene.clip(clip).ok_or_else(|| {
         EngineError::not_found(

@@ -1,13 +1,14 @@
-//! One evaluation: pose → forward kinematics → skinning → character BVH → trace →
-//! features.
+//! One evaluation: pose → forward kinematics → morph targets and skinning → character
+//! BVH → trace → features.
 //!
-//! Enters: a [`Scene`], local joint transforms, a [`Camera`] and feature queries.
+//! Enters: a [`Scene`], a pose (local joint transforms, with morph weights or at the
+//! meshes' defaults: anything that is `Into<PoseRef>`), a [`Camera`] and feature queries.
 //! Leaves: an [`Evaluation`] with one [`FeatureOutput`] per query, the sample buffer,
 //! ray counts and per-stage timings.
 use crate::cancel::Cancel;
 use crate::error::Result;
 use crate::features::{feature_for, FeatureInput, FeatureKind, FeatureOutput};
-use crate::rig::Transform;
+use crate::rig::PoseRef;
 use crate::scene::{BvhUpdate, Scene};
 use crate::trace::{
     trace_isolated_in, trace_samples_in, Camera, PartId, PartMask, PixelWindow, SampleBuffer,
@@ -87,16 +88,16 @@ impl<'a> EvalOptions<'a> {
 /// # Panics
 /// When `previous` does not have one entry per pixel, or a query's kind has no
 /// estimator (callers validate both).
-pub fn evaluate(
+pub fn evaluate<'p>(
     scene: &Scene,
-    locals: &[Transform],
+    pose: impl Into<PoseRef<'p>>,
     camera: &Camera,
     queries: &[FeatureQuery],
     previous: Option<&[PartId]>,
 ) -> Evaluation {
     run(
         scene,
-        locals,
+        pose.into(),
         camera,
         queries,
         previous,
@@ -106,9 +107,9 @@ pub fn evaluate(
 
 /// [`evaluate`] with explicit [`EvalOptions`]; [`crate::error::EngineError::Cancelled`] when its
 /// token was cancelled before the evaluation finished.
-pub fn evaluate_with(
+pub fn evaluate_with<'p>(
     scene: &Scene,
-    locals: &[Transform],
+    pose: impl Into<PoseRef<'p>>,
     camera: &Camera,
     queries: &[FeatureQuery],
     previous: Option<&[PartId]>,
@@ -116,14 +117,14 @@ pub fn evaluate_with(
 ) -> Result<Evaluation> {
     let cancel = options.cancel.unwrap_or(Cancel::never());
     cancel.check()?;
-    let e = run(scene, locals, camera, queries, previous, options);
+    let e = run(scene, pose.into(), camera, queries, previous, options);
     cancel.check()?;
     Ok(e)
 }
 
 fn run(
     scene: &Scene,
-    locals: &[Transform],
+    pose: PoseRef<'_>,
     camera: &Camera,
     queries: &[FeatureQuery],
     previous: Option<&[PartId]>,
@@ -133,7 +134,7 @@ fn run(
         assert_eq!(p.len(), camera.pixel_count(), "previous mask size");
     }
     let t0 = Instant::now();
-    let (posed, pose) = scene.pose_character(locals, scene.character_bvh(options.bvh));
+    let (posed, pose) = scene.pose_character(pose, scene.character_bvh(options.bvh));
     let character = posed.set;
 
     let t1 = Instant::now();

@@ -6,7 +6,7 @@
 //! luminance.
 use crate::cancel::Cancel;
 use crate::error::Result;
-use crate::rig::Transform;
+use crate::rig::PoseRef;
 use crate::scene::{BvhUpdate, Scene};
 use crate::trace::{
     trace_samples_in, Camera, PartMask, PixelWindow, SampleBuffer, PART_BACKGROUND,
@@ -46,16 +46,17 @@ pub fn part_colour(k: usize) -> [u8; 3] {
     ]
 }
 
-/// Every pixel of `camera` traced on `scene` with the character in pose `locals`
-/// (shading included); [`crate::error::EngineError::Cancelled`] once `cancel` is set.
-pub fn trace_frame(
+/// Every pixel of `camera` traced on `scene` with the character in `pose` (joint
+/// transforms, with or without morph weights; shading included);
+/// [`crate::error::EngineError::Cancelled`] once `cancel` is set.
+pub fn trace_frame<'p>(
     scene: &Scene,
-    locals: &[Transform],
+    pose: impl Into<PoseRef<'p>>,
     camera: &Camera,
     cancel: &Cancel,
 ) -> Result<SampleBuffer> {
     let bvh = scene.character_bvh(BvhUpdate::default());
-    let character = scene.pose_character(locals, bvh).0.set;
+    let character = scene.pose_character(pose, bvh).0.set;
     let mut samples = SampleBuffer::default();
     trace_samples_in(
         &scene.environment,

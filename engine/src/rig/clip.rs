@@ -1,5 +1,6 @@
-//! Animation clips: keyframed tracks on skeleton joints, sampled into local poses.
-use super::Transform;
+//! Animation clips: keyframed tracks on skeleton joints, sampled into local poses and
+//! morph weights.
+use super::{MorphWeights, Pose, Transform};
 use glam::{Quat, Vec3};
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -13,6 +14,19 @@ pub enum TrackValues {
     Translation(Vec<Vec3>),
     Rotation(Vec<Quat>),
     Scale(Vec<Vec3>),
+    /// The morph weights of the mesh the joint's node instances: key after key, each
+    /// key as many weights as the mesh has targets (`len / times.len()`).
+    Weights(Vec<f32>),
+}
+
+impl TrackValues {
+    /// Values per key: 1, or a weights track's target count.
+    pub fn per_key(&self, keys: usize) -> usize {
+        match self {
+            TrackValues::Weights(w) if keys > 0 => w.len() / keys,
+            _ => 1,
+        }
+    }
 }
 
 /// One animated property of one joint. `times` are strictly increasing seconds.
@@ -60,7 +74,8 @@ impl Clip {
     }
 
     /// Overwrites the animated channels of `locals` with their values at clip time `t`;
-    /// channels the clip does not animate keep what `locals` held.
+    /// channels the clip does not animate keep what `locals` held. Weight tracks are
+    /// [`Clip::sample_weights`]'s.
     pub fn sample(&self, t: f32, locals: &mut [Transform]) {
         for track in &self.tracks {
             let (i0, i1, a) = bracket(&track.times, t, track.interpolation);
@@ -69,8 +84,32 @@ impl Clip {
                 TrackValues::Translation(v) => l.translation = v[i0].lerp(v[i1], a),
                 TrackValues::Scale(v) => l.scale = v[i0].lerp(v[i1], a),
                 TrackValues::Rotation(v) => l.rotation = v[i0].slerp(v[i1], a).normalize(),
+                TrackValues::Weights(_) => {}
             }
         }
+    }
+
+    /// Sets the weights of every node the clip's weight tracks animate to their values
+    /// at clip time `t`; other nodes keep what `weights` held.
+    pub fn sample_weights(&self, t: f32, weights: &mut MorphWeights) {
+        for track in &self.tracks {
+            let TrackValues::Weights(v) = &track.values else {
+                continue;
+            };
+            let n = track.values.per_key(track.times.len());
+            let (i0, i1, a) = bracket(&track.times, t, track.interpolation);
+            let (k0, k1) = (&v[i0 * n..(i0 + 1) * n], &v[i1 * n..(i1 + 1) * n]);
+            for ((w, &x0), &x1) in weights.entry(track.joint, n).iter_mut().zip(k0).zip(k1) {
+                *w = x0 + (x1 - x0) * a;
+            }
+        }
+    }
+
+    /// [`Clip::sample`] into `pose.locals` and [`Clip::sample_weights`] into
+    /// `pose.morph`.
+    pub fn sample_pose(&self, t: f32, pose: &mut Pose) {
+        self.sample(t, &mut pose.locals);
+        self.sample_weights(t, &mut pose.morph);
     }
 }
 

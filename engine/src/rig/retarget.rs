@@ -132,7 +132,7 @@ struct BoneRest {
 /// Retargets `clip` (on `source`'s joints) onto `target` by humanoid role; see the module
 /// docs for the method. The output has keys at `k / frame_rate_hz` for every `k` with
 /// `k / frame_rate_hz < clip.duration`, plus one at `clip.duration`, and the clip's
-/// duration.
+/// duration. Weight tracks animate the source's own meshes, so the output has none.
 ///
 /// # Errors
 /// [`EngineError::InvalidArgument`] when a skeleton is malformed (lengths differ, not
@@ -625,6 +625,14 @@ fn check_clip(s: &Skeleton, clip: &Clip) -> Result<()> {
                 (v.len(), v.iter().all(|x| x.is_finite()))
             }
             TrackValues::Rotation(v) => (v.len(), v.iter().all(|x| x.is_finite())),
+            TrackValues::Weights(v) => {
+                let keys = tr.times.len();
+                let whole = tr.values.per_key(keys) * keys == v.len() && !v.is_empty();
+                (
+                    if whole { keys } else { v.len() },
+                    v.iter().all(|x| x.is_finite()),
+                )
+            }
         };
         if n != tr.times.len() {
             return Err(EngineError::invalid(

@@ -18,14 +18,25 @@ pub struct SkinnedMesh {
 /// # Panics
 /// When `out` is shorter than the mesh, or an influence names a joint outside `skin`.
 pub fn skin_positions(mesh: &SkinnedMesh, skin: &[Mat4], out: &mut [Vec3]) {
-    assert!(out.len() >= mesh.positions.len());
+    skin_positions_of(mesh, &mesh.positions, skin, out);
+}
+
+/// [`skin_positions`] of other bind-space positions with the mesh's influences (its
+/// morphed positions).
+///
+/// # Panics
+/// When `out` or `bind` is shorter than the mesh, or an influence names a joint outside
+/// `skin`.
+pub fn skin_positions_of(mesh: &SkinnedMesh, bind: &[Vec3], skin: &[Mat4], out: &mut [Vec3]) {
+    assert!(out.len() >= mesh.positions.len() && bind.len() >= mesh.positions.len());
     const CHUNK: usize = 2048;
     out[..mesh.positions.len()]
         .par_chunks_mut(CHUNK)
         .enumerate()
         .for_each(|(c, chunk)| {
             for (i, o) in chunk.iter_mut().enumerate() {
-                *o = skin_vertex(mesh, skin, c * CHUNK + i);
+                let v = c * CHUNK + i;
+                *o = skin_vertex_of(mesh, bind[v], skin, v);
             }
         });
 }
@@ -34,7 +45,12 @@ pub fn skin_positions(mesh: &SkinnedMesh, skin: &[Mat4], out: &mut [Vec3]) {
 /// so its vertices are bit-identical).
 #[inline]
 pub fn skin_vertex(mesh: &SkinnedMesh, skin: &[Mat4], v: usize) -> Vec3 {
-    let p = mesh.positions[v];
+    skin_vertex_of(mesh, mesh.positions[v], skin, v)
+}
+
+/// Bind-space point `p` skinned with vertex `v`'s influences.
+#[inline]
+pub fn skin_vertex_of(mesh: &SkinnedMesh, p: Vec3, skin: &[Mat4], v: usize) -> Vec3 {
     let js = mesh.joints[v];
     let ws = mesh.weights[v];
     let mut acc = Vec3::ZERO;

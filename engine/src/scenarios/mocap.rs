@@ -24,7 +24,7 @@ use crate::error::{EngineError, Input, Result};
 use crate::eval::{evaluate, FeatureQuery};
 use crate::features::FeatureKind;
 use crate::rig::roles::Side;
-use crate::rig::{local_to_model, StandardUnit, Transform};
+use crate::rig::{local_to_model, Pose, StandardUnit, Transform};
 use crate::scene::library::{
     import_asset, import_asset_with, AssetFormat, AssetLibrary, AssetRecord, ImportOptions,
 };
@@ -509,7 +509,8 @@ pub struct MocapSetup {
     /// Clip time of frame 0 (the window), seconds.
     pub start_s: f32,
     pub camera: Camera,
-    pub poses: Vec<Vec<Transform>>,
+    /// m(t) per frame: joints and morph weights.
+    pub poses: Vec<Pose>,
     pub query: FeatureQuery,
     pub units: Vec<StandardUnit>,
     /// The GLB of the occluder the suite wrote, if any.
@@ -558,15 +559,15 @@ impl MocapScenario {
         let dt = 1.0 / RATE_HZ;
         let n = self.frames();
         let pose_at = |t: f32| {
-            let mut l = open.rest_pose();
-            c.sample(c.clip_time(t, true), &mut l);
-            l
+            let mut p = Pose::new(open.rest_pose());
+            c.sample_pose(c.clip_time(t, true), &mut p);
+            p
         };
         // Motion of each arm's limb over the clip at 30 Hz (skipping a T-pose frame 0).
         let skip = if c.duration > 4.0 { 0.5 } else { 0.0 };
         let samples = ((c.duration - skip) * RATE_HZ).floor().max(1.0) as usize;
         let models: Vec<Vec<Mat4>> = (0..samples.max(CONTROL_FRAMES + 1))
-            .map(|i| model_of(&open, &pose_at(skip + i as f32 * dt)))
+            .map(|i| model_of(&open, &pose_at(skip + i as f32 * dt).locals))
             .collect();
         let mut best = (f32::MIN, Side::Right, 0usize);
         for side in [Side::Right, Side::Left] {
@@ -588,7 +589,7 @@ impl MocapScenario {
         }
         let (_, side, start) = best;
         let start_s = skip + start as f32 * dt;
-        let poses: Vec<Vec<Transform>> = (0..n).map(|f| pose_at(start_s + f as f32 * dt)).collect();
+        let poses: Vec<Pose> = (0..n).map(|f| pose_at(start_s + f as f32 * dt)).collect();
         let parts = self.limb.parts(side);
 
         // The observer: on the character's facing direction at mid-window, turned by yaw.
@@ -606,7 +607,7 @@ impl MocapScenario {
         let height = (hi - lo) * 1.1;
         let window: Vec<Vec<Mat4>> = poses[..CONTROL_FRAMES]
             .iter()
-            .map(|p| model_of(&open, p))
+            .map(|p| model_of(&open, &p.locals))
             .collect();
         let mid = &window[CONTROL_FRAMES / 2];
         let rot = |m: &Mat4| Quat::from_mat4(m).normalize();
@@ -679,9 +680,8 @@ impl MocapScenario {
             mask,
         };
         // The same in every mode: measured once, by independent evaluations.
-        let measure = |sc: &Scene, pose: &[Transform]| {
-            evaluate(sc, pose, &camera, &[query], None).values[0].value
-        };
+        let measure =
+            |sc: &Scene, pose: &Pose| evaluate(sc, pose, &camera, &[query], None).values[0].value;
         let unwarped = poses.iter().map(|p| measure(&scene, p)).collect();
         let without = poses.iter().map(|p| measure(&open, p)).collect();
         Ok(MocapSetup {

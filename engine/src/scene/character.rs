@@ -1,9 +1,10 @@
-//! The character: skeleton, skinned and rigid meshes, clips, humanoid roles and the
-//! part each joint implies (imported once, shared between scenes).
+//! The character: skeleton, skinned and rigid meshes with their morph targets, clips,
+//! humanoid roles and the part each joint implies (imported once, shared between
+//! scenes).
 use super::import::{Binding, ImportedAsset, MeshTexture};
 use crate::error::{EngineError, Result};
 use crate::rig::roles::{find_roles, Role, RoleMap, Side};
-use crate::rig::{Clip, Skeleton, SkinnedMesh};
+use crate::rig::{Clip, MorphTargets, Skeleton, SkinnedMesh};
 use glam::{Mat4, Vec3};
 
 /// How a character mesh follows the skeleton.
@@ -32,13 +33,20 @@ pub struct CharacterMesh {
     pub triangles: Vec<[u32; 3]>,
     pub albedo: f32,
     pub texture: Option<MeshTexture>,
+    /// Morph targets, displacing the bind (or joint-local) positions before skinning.
+    pub morph: Option<MorphTargets>,
 }
 
 impl CharacterMesh {
     pub fn vertex_count(&self) -> usize {
+        self.base_positions().len()
+    }
+
+    /// The unmorphed positions: bind space when skinned, the joint's space when rigid.
+    pub fn base_positions(&self) -> &[Vec3] {
         match &self.bind {
-            MeshBind::Skinned(m) => m.positions.len(),
-            MeshBind::Rigid { positions, .. } => positions.len(),
+            MeshBind::Skinned(m) => &m.positions,
+            MeshBind::Rigid { positions, .. } => positions,
         }
     }
 }
@@ -183,6 +191,7 @@ impl CharacterModel {
                     triangles: m.triangles.clone(),
                     albedo: m.albedo,
                     texture: m.texture.clone(),
+                    morph: m.morph.clone(),
                 }
             })
             .collect();

@@ -2,10 +2,12 @@
 //!
 //! Enters: the bytes of a `.glb` (or self-contained `.gltf`). Leaves: an
 //! [`ImportedAsset`] — every node of the default scene as a skeleton joint
-//! (parents first), meshes bound to a skin or rigidly to a node, clips and punctual
-//! lights. Nothing here is used per frame; `scene::model` turns it into runtime data.
+//! (parents first), meshes bound to a skin or rigidly to a node with their morph
+//! targets (POSITION displacements and default weights), clips (joint and morph-weight
+//! tracks) and punctual lights. Nothing here is used per frame; `scene::model` turns it
+//! into runtime data.
 use crate::error::{EngineError, Result};
-use crate::rig::{Clip, Interpolation, Skeleton, Track, TrackValues, Transform};
+use crate::rig::{Clip, Interpolation, MorphTargets, Skeleton, Track, TrackValues, Transform};
 use crate::trace::AlbedoTexture;
 use glam::{Mat4, Quat, Vec3};
 use gltf::accessor::{DataType, Dimensions};
@@ -19,6 +21,12 @@ pub const MAX_IMPORT_NAME_BYTES: usize = 128;
 pub const MAX_IMPORT_TRIANGLES: usize = 1_000_000;
 /// Most pixels of one texture (its header is read before any pixel is decoded).
 pub const MAX_TEXTURE_PIXELS: u64 = 4096 * 4096;
+/// Most morph targets of one primitive.
+pub const MAX_MORPH_TARGETS: usize = 64;
+/// Most morph target displacements in one asset after instancing: vertices × targets,
+/// summed over every mesh instance (checked before each instance's are read). Each is a
+/// stored vector and, while its weight is non-zero, a multiply-add per pose.
+pub const MAX_IMPORT_MORPH_DISPLACEMENTS: usize = 4_000_000;
 
 /// How a mesh instance follows the skeleton.
 #[derive(Clone, Debug)]
@@ -48,6 +56,9 @@ pub struct MeshInstance {
     /// The base colour texture with its UVs, when the material has one.
     pub texture: Option<MeshTexture>,
     pub binding: Binding,
+    /// The primitive's morph targets, when it has any (their displacements are in the
+    /// space of `positions`).
+    pub morph: Option<MorphTargets>,
 }
 
 fn srgb_to_linear(c: u8) -> f32 {
@@ -405,6 +416,9 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
         read_skins(&doc, &buffers, &joint_of_node, skeleton.len())?;
     let mut meshes = Vec::new();
     let mut triangles = 0usize;
+    let mut displacements = 0usize;
+    // Per joint, the morph target count of the mesh its node instances (weight tracks).
+    let mut joint_targets = vec![0usize; skeleton.len()];
     for node in doc.nodes() {
         let Some(mesh) = node.mesh() else { continue };
         let j = joint_of_node[node.index()];
@@ -418,6 +432,9 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
             .get("part")
             .and_then(|p| p.as_str())
             .map(str::to_owned);
+        let targets = mesh_morph_targets(&mesh)?;
+        let defaults = default_weights(&node, &mesh, targets, &skeleton.names[j])?;
+        joint_targets[j] = targets;
         for prim in mesh.primitives() {
             let mut m = read_primitive(&mesh, &prim, &buffers, &images, skin_map.as_deref(), j)?;
             m.node_name = skeleton.names[j].clone();
@@ -429,13 +446,27 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
                     m.mesh_name, m.node_name
                 )));
             }
+            if targets > 0 {
+                displacements = displacements.saturating_add(m.positions.len() * targets);
+                if displacements > MAX_IMPORT_MORPH_DISPLACEMENTS {
+                    return Err(import_err(format!(
+                        "more than {MAX_IMPORT_MORPH_DISPLACEMENTS} morph target displacements (vertices × targets) after instancing (mesh '{}' on node '{}')",
+                        m.mesh_name, m.node_name
+                    )));
+                }
+                m.morph = Some(MorphTargets {
+                    node: j,
+                    deltas: read_morph_deltas(&prim, &buffers, m.positions.len(), &m.mesh_name)?,
+                    defaults: defaults.clone(),
+                });
+            }
             meshes.push(m);
         }
     }
     let clips = doc
         .animations()
         .enumerate()
-        .map(|(ai, anim)| read_clip(ai, &anim, &buffers, &joint_of_node))
+        .map(|(ai, anim)| read_clip(ai, &anim, &buffers, &joint_of_node, &joint_targets))
         .collect::<Result<Vec<_>>>()?;
     let lights = read_lights(&doc, &skeleton, &joint_of_node);
     skin_joints.sort_unstable();
@@ -671,7 +702,100 @@ fn read_primitive(
         albedo: rec709_luminance([base[0], base[1], base[2]]),
         texture,
         binding,
+        morph: None,
     })
+}
+
+/// The morph target count every primitive of `mesh` shares (0 without targets), at most
+/// [`MAX_MORPH_TARGETS`].
+fn mesh_morph_targets(mesh: &gltf::Mesh) -> Result<usize> {
+    let label = mesh.name().unwrap_or("?");
+    let mut count = None;
+    for (pi, prim) in mesh.primitives().enumerate() {
+        let n = prim.morph_targets().len();
+        if n > MAX_MORPH_TARGETS {
+            return Err(import_err(format!(
+                "mesh '{label}' primitive {pi}: {n} morph targets, at most {MAX_MORPH_TARGETS} per primitive"
+            )));
+        }
+        match count {
+            Some(k) if k != n => {
+                return Err(import_err(format!(
+                    "mesh '{label}': primitive {pi} has {n} morph targets but primitive 0 has {k} (all primitives of a mesh have the same targets)"
+                )))
+            }
+            _ => count = Some(n),
+        }
+    }
+    Ok(count.unwrap_or(0))
+}
+
+/// The weights `node` instances its mesh's `targets` morph targets with when no clip
+/// sets them: the node's `weights`, else the mesh's, else zeros.
+fn default_weights(
+    node: &gltf::Node,
+    mesh: &gltf::Mesh,
+    targets: usize,
+    node_name: &str,
+) -> Result<Vec<f32>> {
+    if targets == 0 {
+        return Ok(Vec::new());
+    }
+    let (weights, whose) = match (node.weights(), mesh.weights()) {
+        (Some(w), _) => (w, format!("node '{node_name}'")),
+        (None, Some(w)) => (w, format!("mesh '{}'", mesh.name().unwrap_or("?"))),
+        (None, None) => return Ok(vec![0.0; targets]),
+    };
+    if weights.len() != targets || weights.iter().any(|w| !w.is_finite()) {
+        return Err(import_err(format!(
+            "{whose}: {} default morph weights for {targets} morph target(s) (one finite weight per target)",
+            weights.len()
+        )));
+    }
+    Ok(weights.to_vec())
+}
+
+/// Per morph target of `prim`, one POSITION displacement per vertex (`vertices` of
+/// them; empty for a target without POSITION).
+fn read_morph_deltas(
+    prim: &gltf::Primitive,
+    buffers: &[gltf::buffer::Data],
+    vertices: usize,
+    label: &str,
+) -> Result<Arc<[Vec<Vec3>]>> {
+    let mut deltas = Vec::with_capacity(prim.morph_targets().len());
+    for (k, target) in prim.morph_targets().enumerate() {
+        let Some(acc) = target.positions() else {
+            deltas.push(Vec::new());
+            continue;
+        };
+        let what = format!("POSITION of morph target {k} of mesh '{label}'");
+        check_accessor(&acc, &what, Dimensions::Vec3, &[DataType::F32])?;
+        if acc.count() != vertices {
+            return Err(import_err(format!(
+                "mesh '{label}': morph target {k} has {} POSITION displacements for {vertices} vertices",
+                acc.count()
+            )));
+        }
+        // Not the primitive reader's morph targets: they also open the NORMAL and TANGENT
+        // accessors, which nothing has checked.
+        let read = gltf::accessor::Iter::<[f32; 3]>::new(acc, |b: gltf::Buffer| {
+            buffers.get(b.index()).map(|d| &d.0[..])
+        });
+        let d: Vec<Vec3> = read.map_or_else(Vec::new, |p| p.map(Vec3::from).collect());
+        if d.len() != vertices {
+            return Err(import_err(format!(
+                "mesh '{label}': the POSITION displacements of morph target {k} could not be read"
+            )));
+        }
+        if d.iter().any(|v| !v.is_finite()) {
+            return Err(import_err(format!(
+                "mesh '{label}': morph target {k} has non-finite POSITION displacements"
+            )));
+        }
+        deltas.push(d);
+    }
+    Ok(deltas.into())
 }
 
 /// The primitive's base colour texture with one UV per vertex; `None` without one, or
@@ -752,13 +876,15 @@ fn skin_binding(
     })
 }
 
-/// Animation `ai` as a clip of the joints it moves (channels on nodes outside the
-/// scene and morph-weight channels are skipped).
+/// Animation `ai` as a clip of the joints it moves and the morph weights it sets
+/// (`joint_targets`: per joint, its mesh's morph target count); channels on nodes outside
+/// the scene are skipped.
 fn read_clip(
     ai: usize,
     anim: &gltf::Animation,
     buffers: &[gltf::buffer::Data],
     joint_of_node: &[usize],
+    joint_targets: &[usize],
 ) -> Result<Clip> {
     let mut tracks = Vec::new();
     let mut duration = 0.0f32;
@@ -767,7 +893,7 @@ fn read_clip(
         if j == usize::MAX {
             continue;
         }
-        if let Some(track) = read_track(ai, ci, &ch, buffers, j)? {
+        if let Some(track) = read_track(ai, ci, &ch, buffers, j, joint_targets[j])? {
             duration = duration.max(*track.times.last().unwrap());
             tracks.push(track);
         }
@@ -782,14 +908,16 @@ fn read_clip(
     })
 }
 
-/// Channel `ci` of animation `ai` as a track of joint `j`; `None` for morph weights
-/// (they move no geometry we trace).
+/// Channel `ci` of animation `ai` as a track of joint `j`, whose mesh has `targets`
+/// morph targets (a weights channel sets that many weights per key); `None` when `gltf`
+/// finds no output data to read.
 fn read_track(
     ai: usize,
     ci: usize,
     ch: &gltf::animation::Channel,
     buffers: &[gltf::buffer::Data],
     j: usize,
+    targets: usize,
 ) -> Result<Option<Track>> {
     use gltf::animation::util::ReadOutputs;
     use gltf::animation::Property;
@@ -806,7 +934,23 @@ fn read_track(
                 DataType::U16,
             ],
         ),
-        Property::MorphTargetWeights => return Ok(None),
+        Property::MorphTargetWeights if targets == 0 => {
+            return Err(import_err(format!(
+                "animation {ai} channel {ci}: animates the morph weights of node {}, which instances no mesh with morph targets",
+                ch.target().node().index()
+            )))
+        }
+        // Normalised integers or floats, as glTF allows (`gltf` cannot read others).
+        Property::MorphTargetWeights => (
+            Dimensions::Scalar,
+            &[
+                DataType::F32,
+                DataType::I8,
+                DataType::U8,
+                DataType::I16,
+                DataType::U16,
+            ],
+        ),
     };
     let what = format!("input of animation {ai} channel {ci}");
     check_accessor(
@@ -842,6 +986,7 @@ fn read_track(
                 .map(|q| Quat::from_array(q).normalize())
                 .collect(),
         ),
+        Some(ReadOutputs::MorphTargetWeights(v)) => TrackValues::Weights(v.into_f32().collect()),
         _ => return Ok(None),
     };
     let (n, finite) = match &values {
@@ -850,6 +995,20 @@ fn read_track(
         }
         // A zero-length key quaternion normalised to NaN above.
         TrackValues::Rotation(v) => (v.len(), v.iter().all(|q| q.is_finite())),
+        TrackValues::Weights(v) => {
+            let want = times.len().saturating_mul(targets);
+            if v.len() != want {
+                let cubic =
+                    ch.sampler().interpolation() == gltf::animation::Interpolation::CubicSpline;
+                return Err(import_err(format!(
+                    "animation {ai} channel {ci}: {} keys × {targets} morph target(s) need {want} weights, the output has {}{}",
+                    times.len(),
+                    v.len(),
+                    if cubic { " (cubic-spline tracks are not supported yet)" } else { "" }
+                )));
+            }
+            (times.len(), v.iter().all(|x| x.is_finite()))
+        }
     };
     if !finite {
         return Err(import_err(format!(

@@ -35,6 +35,9 @@ fn wrap_root(mut a: ImportedAsset, xf: Transform, name: &str) -> ImportedAsset {
         *j += 1;
     }
     for mesh in a.meshes.iter_mut() {
+        if let Some(morph) = &mut mesh.morph {
+            morph.node += 1;
+        }
         match &mut mesh.binding {
             super::import::Binding::Rigid { joint } => *joint += 1,
             super::import::Binding::Skinned { joints, .. } => {
@@ -132,6 +135,7 @@ fn stick_figure(
                 albedo: 0.6,
                 texture: None,
                 binding: super::import::Binding::Rigid { joint: p },
+                morph: None,
             })
         })
         .collect()

@@ -10,7 +10,7 @@ use super::spec::{SceneChanges, SceneSpec, MAX_ENVIRONMENTS, MAX_PROPS};
 use super::CameraDescriptor;
 use crate::error::{EngineError, Input, InputPath, Result};
 use crate::rig::roles::{find_roles, RoleMap};
-use crate::rig::{Clip, Transform};
+use crate::rig::{Clip, PoseRef, Transform};
 use crate::trace::{Camera, Light, PartId, PartMask, Perception, TriangleSet, PART_FIRST};
 use glam::Mat4;
 use obvhs::BvhBuildParams;
@@ -268,15 +268,16 @@ impl Scene {
         }
     }
 
-    /// Forward kinematics, skinning and the character BVH for one pose (the dynamic
-    /// half of an evaluation), keeping the intermediate results a partial re-pose
+    /// Forward kinematics, morph targets, skinning and the character BVH for one pose
+    /// (the dynamic half of an evaluation; joint transforms alone leave every mesh at
+    /// its default morph weights), keeping the intermediate results a partial re-pose
     /// starts from, with the time of each stage.
-    pub fn pose_character(
+    pub fn pose_character<'p>(
         &self,
-        locals: &[Transform],
+        pose: impl Into<PoseRef<'p>>,
         bvh: CharacterBvh<'_>,
     ) -> (PosedCharacter, PoseTimes) {
-        pose::pose_character(&self.character_parts_for_posing(), locals, bvh)
+        pose::pose_character(&self.character_parts_for_posing(), pose.into(), bvh)
     }
 
     /// Part ids of the character's mesh triangles (mesh after mesh) and of each prop.

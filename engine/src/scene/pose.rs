@@ -1,12 +1,13 @@
-//! Posing a character: forward kinematics, skinning, rigid meshes and props into one
-//! triangle set with its BVH (built, or refit over a template).
+//! Posing a character: forward kinematics, morph targets, skinning, rigid meshes and
+//! props into one triangle set with its BVH (built, or refit over a template).
 //!
-//! Enters: the character's meshes, root placement and part ids ([`CharacterParts`]),
-//! local joint transforms and a [`CharacterBvh`]. Leaves: a [`PosedCharacter`] (model and
-//! skinning matrices, world vertices, the triangle set) and [`PoseTimes`].
-use super::character::{CharacterModel, MeshBind};
+//! Enters: the character's meshes, root placement and part ids ([`CharacterParts`]), a
+//! pose (local joint transforms and morph weights, [`PoseRef`]) and a [`CharacterBvh`].
+//! Leaves: a [`PosedCharacter`] (model and skinning matrices, the morphed base positions,
+//! world vertices, the triangle set) and [`PoseTimes`].
+use super::character::{CharacterMesh, CharacterModel, MeshBind};
 use super::static_model::{push_triangles, StaticModel};
-use crate::rig::{local_to_model, skin_positions, Transform};
+use crate::rig::{local_to_model, skin_positions_of, PoseRef};
 use crate::trace::{PartId, TriangleSet, TriangleSetBuilder};
 use glam::{Mat4, Vec3};
 use obvhs::BvhBuildParams;
@@ -41,7 +42,7 @@ pub enum CharacterBvh<'a> {
 #[derive(Clone, Copy, Debug, Default)]
 pub struct PoseTimes {
     pub fk_ms: f64,
-    /// Skinning and rigid-mesh / prop transforms.
+    /// Morph targets, skinning and rigid-mesh / prop transforms.
     pub skin_ms: f64,
     pub bvh_ms: f64,
 }
@@ -69,8 +70,22 @@ pub struct PosedCharacter {
     pub model: Vec<Mat4>,
     /// `model[j] * inverse_bind[j]`.
     pub skin: Vec<Mat4>,
+    /// `(mesh, its base positions morphed)` for every mesh the pose's morph weights move,
+    /// in mesh order; empty when none does (nothing is allocated then).
+    pub morphed: Vec<(usize, Vec<Vec3>)>,
     pub vertices: Vec<Vec<Vec3>>,
     pub set: TriangleSet,
+}
+
+impl PosedCharacter {
+    /// Mesh `k`'s (`mesh`'s) positions before skinning or its rigid transform: morphed
+    /// when the pose moves it, else its base positions.
+    pub fn bind_positions<'a>(&'a self, k: usize, mesh: &'a CharacterMesh) -> &'a [Vec3] {
+        self.morphed
+            .iter()
+            .find(|(m, _)| *m == k)
+            .map_or(mesh.base_positions(), |(_, p)| &p[..])
+    }
 }
 
 /// What posing needs of a scene's character.
@@ -95,16 +110,16 @@ impl CharacterParts<'_> {
     }
 }
 
-/// Forward kinematics, skinning and the BVH for one pose.
+/// Forward kinematics, morph targets, skinning and the BVH for one pose.
 pub(super) fn pose_character(
     parts: &CharacterParts<'_>,
-    locals: &[Transform],
+    pose: PoseRef<'_>,
     bvh: CharacterBvh<'_>,
 ) -> (PosedCharacter, PoseTimes) {
     let t0 = Instant::now();
     let skel = &parts.character.skeleton;
     let mut model = vec![Mat4::IDENTITY; skel.len()];
-    local_to_model(skel, parts.root, locals, 0, &mut model);
+    local_to_model(skel, parts.root, pose.locals, 0, &mut model);
     let fk_ms = ms(t0);
     let t1 = Instant::now();
     let skin: Vec<Mat4> = model
@@ -114,16 +129,25 @@ pub(super) fn pose_character(
         .collect();
     let mut out = TriangleSetBuilder::with_capacity(parts.triangle_count());
     let mut vertices = Vec::with_capacity(parts.character.meshes.len());
+    let mut morphed = Vec::new();
     let mut k = 0;
-    for mesh in &parts.character.meshes {
+    for (mi, mesh) in parts.character.meshes.iter().enumerate() {
         let mut world = vec![Vec3::ZERO; mesh.vertex_count()];
+        let moved = mesh
+            .morph
+            .as_ref()
+            .and_then(|m| m.apply(mesh.base_positions(), pose.morph));
+        let bind = moved.as_deref().unwrap_or(mesh.base_positions());
         match &mesh.bind {
-            MeshBind::Skinned(s) => skin_positions(s, &skin, &mut world),
-            MeshBind::Rigid { joint, positions } => {
-                for (o, p) in world.iter_mut().zip(positions) {
+            MeshBind::Skinned(s) => skin_positions_of(s, bind, &skin, &mut world),
+            MeshBind::Rigid { joint, .. } => {
+                for (o, p) in world.iter_mut().zip(bind) {
                     *o = model[*joint].transform_point3(*p);
                 }
             }
+        }
+        if let Some(m) = moved {
+            morphed.push((mi, m));
         }
         let first = k;
         push_triangles(
@@ -150,6 +174,7 @@ pub(super) fn pose_character(
         PosedCharacter {
             model,
             skin,
+            morphed,
             vertices,
             set,
         },

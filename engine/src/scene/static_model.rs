@@ -3,7 +3,7 @@
 use super::import::{
     Binding, ImportedAsset, LightKind as ImportedLightKind, MeshInstance, MeshTexture,
 };
-use crate::rig::{local_to_model, skin_positions, SkinnedMesh};
+use crate::rig::{local_to_model, skin_positions, MorphWeights, SkinnedMesh};
 use crate::trace::{AlbedoTexture, Light, LightKind, PartId, TriangleSetBuilder};
 use glam::{Mat4, Vec2, Vec3, Vec3A};
 use obvhs::triangle::Triangle;
@@ -49,16 +49,21 @@ fn triangle_texture(tex: Option<&MeshTexture>, t: &[u32; 3]) -> Option<TriangleT
     tex.map(|m| (m.albedo.clone(), t.map(|i| Vec2::from(m.uvs[i as usize]))))
 }
 
-/// A mesh's vertices in the asset's world space for joint matrices `model`: rigid
-/// meshes follow their joint, skinned ones are skinned (at rest, their bind pose).
+/// A mesh's vertices in the asset's world space for joint matrices `model`, morphed by
+/// its default weights: rigid meshes follow their joint, skinned ones are skinned (at
+/// rest, their bind pose).
 pub(super) fn world_positions(
     asset: &ImportedAsset,
     model: &[Mat4],
     mesh: &MeshInstance,
 ) -> Vec<Vec3> {
+    let morphed = mesh
+        .morph
+        .as_ref()
+        .and_then(|m| m.apply(&mesh.positions, MorphWeights::defaults()));
+    let positions = morphed.as_deref().unwrap_or(&mesh.positions);
     match &mesh.binding {
-        Binding::Rigid { joint } => mesh
-            .positions
+        Binding::Rigid { joint } => positions
             .iter()
             .map(|p| model[*joint].transform_point3(*p))
             .collect(),
@@ -69,11 +74,11 @@ pub(super) fn world_positions(
                 .map(|(m, ib)| *m * *ib)
                 .collect();
             let skinned = SkinnedMesh {
-                positions: mesh.positions.clone(),
+                positions: positions.to_vec(),
                 joints: joints.clone(),
                 weights: weights.clone(),
             };
-            let mut out = vec![Vec3::ZERO; mesh.positions.len()];
+            let mut out = vec![Vec3::ZERO; positions.len()];
             skin_positions(&skinned, &skin, &mut out);
             out
         }

@@ -1,8 +1,8 @@
 //! One warp session: units, targets and controller parameters fixed at configuration,
 //! ω carried from frame to frame.
 //!
-//! Enters: per frame the animation pose m(t) (local joint transforms), the camera and
-//! the scene. Leaves: ω, the warped pose θ = m(t) + Σ ω_k u_k, s, s*, diagnostics and
+//! Enters: per frame the animation pose m(t) (local joint transforms, and the morph
+//! weights every pose of the frame keeps), the camera and the scene. Leaves: ω, the warped pose θ = m(t) + Σ ω_k u_k, s, s*, diagnostics and
 //! per-stage timings. A frame's 2W + 1 evaluations (plus s(m(t)) when a target is
 //! relative) are independent and run in parallel with rayon.
 mod image_motion;
@@ -16,7 +16,7 @@ use crate::control::{
 use crate::error::{EngineError, Input, Result};
 use crate::eval::{evaluate, FeatureQuery, StepEvaluator, StepRequest};
 use crate::features::FeatureKind;
-use crate::rig::{apply_units, Transform, WarpUnit};
+use crate::rig::{apply_units, PoseRef, Transform, WarpUnit};
 use crate::scene::Scene;
 use crate::trace::{Camera, PartId};
 use rayon::prelude::*;
@@ -221,19 +221,24 @@ impl WarpSession {
             .any(|t| t.query.kind == FeatureKind::MotionCoverage)
     }
 
-    /// One frame on the animation pose `m`, as the session's [`Mode`] says.
     /// The token the next frames check: a cancelled one ends them with
     /// [`EngineError::Cancelled`] (ω and the session stay as they were before the frame).
     pub fn set_cancel(&mut self, cancel: Cancel) {
         self.cancel = cancel;
     }
 
-    pub fn frame(
+    /// One frame on the animation pose `m`, as the session's [`Mode`] says.
+    ///
+    /// `m` is joint transforms (every mesh at its default morph weights) or a
+    /// [`crate::rig::Pose`] with weights; the warp moves joints only, so every pose the
+    /// frame evaluates has m's weights.
+    pub fn frame<'p>(
         &mut self,
         scene: &Scene,
-        m: &[Transform],
+        m: impl Into<PoseRef<'p>>,
         camera: &Camera,
     ) -> Result<FrameResult> {
+        let m = m.into();
         self.cancel.check()?;
         // A raster change: the previous mask no longer maps onto the pixels, M_{t−1} = ∅.
         if self
@@ -254,10 +259,11 @@ impl WarpSession {
     fn paper_frame(
         &mut self,
         scene: &Scene,
-        m: &[Transform],
+        animation: PoseRef<'_>,
         camera: &Camera,
     ) -> Result<FrameResult> {
         let t0 = Instant::now();
+        let m = animation.locals;
         let (queries, targets) = self.queries_and_targets();
         let w = self.config.units.len();
         let q = queries.len();
@@ -286,6 +292,7 @@ impl WarpSession {
                 let v = self.evaluator.evaluate(&StepRequest {
                     scene,
                     animation: m,
+                    morph: animation.morph,
                     units: &self.config.units,
                     omega: &self.omega,
                     h,
@@ -296,7 +303,7 @@ impl WarpSession {
                     cancel: &self.cancel,
                 })?;
                 if want_unwarped {
-                    let e = evaluate(scene, m, camera, &queries, previous);
+                    let e = evaluate(scene, animation, camera, &queries, previous);
                     times.add_evaluation(&e.times);
                     primary += e.stats.primary_rays;
                     shadow += e.stats.shadow_rays;
@@ -329,7 +336,13 @@ impl WarpSession {
                         if let Some(o) = o {
                             apply_units(m, units, o, &mut pose);
                         }
-                        evaluate(scene, &pose, camera, &queries, previous)
+                        evaluate(
+                            scene,
+                            animation.with_locals(&pose),
+                            camera,
+                            &queries,
+                            previous,
+                        )
                     })
                     .collect();
                 times.evaluations += n as u32;
@@ -396,7 +409,13 @@ impl WarpSession {
         apply_units(m, &self.config.units, &self.omega, &mut warped);
         // The final warped mask, for the next frame's motion coverage.
         if self.needs_motion_mask() {
-            let e = evaluate(scene, &warped, camera, &queries, None);
+            let e = evaluate(
+                scene,
+                animation.with_locals(&warped),
+                camera,
+                &queries,
+                None,
+            );
             times.evaluations += 1;
             self.previous = Some(e.samples.perceived_parts());
         }
@@ -421,8 +440,14 @@ impl WarpSession {
 
 impl WarpSession {
     /// SF_adaptation: yaw the root joint toward the camera, rate-limited by `max_step_rad`.
-    fn sf_frame(&mut self, scene: &Scene, m: &[Transform], camera: &Camera) -> Result<FrameResult> {
+    fn sf_frame(
+        &mut self,
+        scene: &Scene,
+        animation: PoseRef<'_>,
+        camera: &Camera,
+    ) -> Result<FrameResult> {
         let t0 = Instant::now();
+        let m = animation.locals;
         let skel = &scene.character.skeleton;
         let roles = scene.roles.as_ref().ok_or_else(|| {
             EngineError::invalid(
@@ -464,11 +489,18 @@ impl WarpSession {
             * m[hips].rotation)
             .normalize();
         let queries: Vec<FeatureQuery> = self.config.targets.iter().map(|t| t.query).collect();
-        let e = evaluate(scene, &warped, camera, &queries, self.previous.as_deref());
+        let previous = self.previous.as_deref();
+        let e = evaluate(
+            scene,
+            animation.with_locals(&warped),
+            camera,
+            &queries,
+            previous,
+        );
         let unwarped_eval = self
             .config
             .report_unwarped
-            .then(|| evaluate(scene, m, camera, &queries, self.previous.as_deref()).values);
+            .then(|| evaluate(scene, animation, camera, &queries, previous).values);
         let unwarped: Option<Vec<f64>> = unwarped_eval
             .as_ref()
             .map(|u| u.iter().map(|v| v.value).collect());

@@ -2,7 +2,8 @@
 //! it returns measured on its own, and the warped motion recorded for export.
 //!
 //! Enters: a scene, a [`WarpSession`], per frame a clip time and the animation pose m(t)
-//! (sampled from a clip with [`FrameLoop::sample`], or any pose the caller makes), a
+//! (sampled from a clip with [`FrameLoop::sample`], joints and morph weights, or any pose
+//! the caller makes), a
 //! [`CameraPath`] and the feature queries to measure. Leaves: per frame an
 //! [`OfflineFrame`] (the camera, the session's reply, the measures of the warped pose θ
 //! with motion coverage against the previous frame's θ), the summed stage timings, and
@@ -15,7 +16,7 @@ use crate::error::Result;
 use crate::eval::{evaluate_with, EvalOptions, Evaluation, FeatureQuery};
 use crate::export::{clip_to_bvh, clip_to_glb};
 use crate::features::FeatureKind;
-use crate::rig::{Clip, Skeleton, Transform};
+use crate::rig::{Clip, Pose, PoseRef, Skeleton, Transform};
 use crate::scene::Scene;
 use crate::session::{FrameResult, FrameTimes, WarpSession};
 use crate::trace::{Camera, CameraPath, PartId};
@@ -69,26 +70,27 @@ impl<'a> FrameLoop<'a> {
     }
 
     /// m(t): the scene's rest pose with `clip`'s channels at clip time `t` (clamped to
-    /// the clip).
-    pub fn sample(&self, clip: &Clip, t: f32) -> Vec<Transform> {
-        let mut m = self.scene.rest_pose();
-        clip.sample(clip.clip_time(t, false), &mut m);
+    /// the clip), joints and morph weights.
+    pub fn sample(&self, clip: &Clip, t: f32) -> Pose {
+        let mut m = Pose::new(self.scene.rest_pose());
+        clip.sample_pose(clip.clip_time(t, false), &mut m);
         m
     }
 
     /// Runs the session's next frame at clip time `t` on pose `m`, then measures the
-    /// pose it returns.
-    pub fn frame(
+    /// pose it returns (with m's morph weights).
+    pub fn frame<'p>(
         &mut self,
         session: &mut WarpSession,
         t: f32,
-        m: &[Transform],
+        m: impl Into<PoseRef<'p>>,
     ) -> Result<OfflineFrame> {
+        let m = m.into();
         let camera = self.camera.at(t)?;
         let result = session.frame(self.scene, m, &camera)?;
         let warped = evaluate_with(
             self.scene,
-            &result.warped,
+            m.with_locals(&result.warped),
             &camera,
             &self.measures,
             self.previous.as_deref(),

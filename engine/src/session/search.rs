@@ -42,7 +42,7 @@ use crate::control::{
 use crate::error::Result;
 use crate::eval::{evaluate, FeatureQuery, StageTimes, StepRequest};
 use crate::features::FeatureKind;
-use crate::rig::{apply_units, Transform};
+use crate::rig::{apply_units, PoseRef};
 use crate::scene::Scene;
 use crate::trace::{Camera, TraceStats};
 use std::time::Instant;
@@ -87,7 +87,7 @@ impl WarpSession {
     fn probe_values(
         &mut self,
         scene: &Scene,
-        pose: &[Transform],
+        pose: PoseRef<'_>,
         camera: &Camera,
         queries: &[FeatureQuery],
         tally: &mut Tally,
@@ -102,7 +102,8 @@ impl WarpSession {
         }
         let v = self.probe.evaluate(&StepRequest {
             scene,
-            animation: pose,
+            animation: pose.locals,
+            morph: pose.morph,
             units: &[],
             omega: &[],
             h: 1.0,
@@ -124,7 +125,7 @@ impl WarpSession {
     fn perturbation_values(
         &mut self,
         scene: &Scene,
-        m: &[Transform],
+        animation: PoseRef<'_>,
         camera: &Camera,
         queries: &[FeatureQuery],
         unit_h: &[f64],
@@ -132,17 +133,20 @@ impl WarpSession {
     ) -> Result<(Vec<f64>, Vec<u64>, Vec<f64>, Vec<f64>)> {
         let w = self.config.units.len();
         let q = queries.len();
+        let m = animation.locals;
         if self.naive {
             let mut pose = m.to_vec();
             apply_units(m, &self.config.units, &self.omega, &mut pose);
-            let (s, px) = self.probe_values(scene, &pose, camera, queries, tally)?;
+            let (s, px) =
+                self.probe_values(scene, animation.with_locals(&pose), camera, queries, tally)?;
             let (mut s_plus, mut s_minus) = (vec![0.0; w * q], vec![0.0; w * q]);
             for k in 0..w {
                 for (sign, out) in [(1.0, &mut s_plus), (-1.0, &mut s_minus)] {
                     let mut o = self.omega.clone();
                     o[k] += sign * unit_h[k];
                     apply_units(m, &self.config.units, &o, &mut pose);
-                    let e = evaluate(scene, &pose, camera, queries, self.previous.as_deref());
+                    let at = animation.with_locals(&pose);
+                    let e = evaluate(scene, at, camera, queries, self.previous.as_deref());
                     tally.count(&e.times, &e.stats, 1);
                     for (j, v) in e.values.iter().enumerate() {
                         out[k * q + j] = v.value;
@@ -154,6 +158,7 @@ impl WarpSession {
         let v = self.evaluator.evaluate(&StepRequest {
             scene,
             animation: m,
+            morph: animation.morph,
             units: &self.config.units,
             omega: &self.omega,
             h: self.config.params.h_rad,
@@ -177,10 +182,11 @@ impl WarpSession {
     pub(super) fn search_frame(
         &mut self,
         scene: &Scene,
-        m: &[Transform],
+        animation: PoseRef<'_>,
         camera: &Camera,
     ) -> Result<FrameResult> {
         let t0 = Instant::now();
+        let m = animation.locals;
         let (queries, targets) = self.queries_and_targets();
         // Damping acts in pixels: λ_max and the σ threshold are per pixel of the
         // finest feature (a hand's coverage moves by 1e-4 per pixel at 96², so feature-
@@ -202,7 +208,8 @@ impl WarpSession {
 
         // s(m(t)): for relative targets, for the report, and as the ω = 0 fallback.
         let te = Instant::now();
-        let (unwarped, unwarped_px) = self.probe_values(scene, m, camera, &queries, &mut tally)?;
+        let (unwarped, unwarped_px) =
+            self.probe_values(scene, animation, camera, &queries, &mut tally)?;
         tally.times.evaluations_ms += te.elapsed().as_secs_f64() * 1e3;
 
         let masks: Vec<_> = queries.iter().map(|q| q.mask).collect();
@@ -220,7 +227,7 @@ impl WarpSession {
 
             let te = Instant::now();
             let (s0, px0, mut s_plus, mut s_minus) =
-                self.perturbation_values(scene, m, camera, &queries, &unit_h, &mut tally)?;
+                self.perturbation_values(scene, animation, camera, &queries, &unit_h, &mut tally)?;
             tally.times.evaluations_ms += te.elapsed().as_secs_f64() * 1e3;
 
             let s_star: Vec<f64> = targets
@@ -328,7 +335,8 @@ impl WarpSession {
                              surrogate: &mut dyn FnMut(&[f64]) -> f64|
              -> Result<bool> {
                 apply_units(m, &units, &candidate, &mut pose);
-                let (s, px) = session.probe_values(scene, &pose, camera, &queries, &mut tally)?;
+                let at = animation.with_locals(&pose);
+                let (s, px) = session.probe_values(scene, at, camera, &queries, &mut tally)?;
                 let merit = Merit::new(
                     &targets,
                     &s_star,
@@ -433,7 +441,13 @@ impl WarpSession {
         let mut warped = m.to_vec();
         apply_units(m, &units, &self.omega, &mut warped);
         if self.needs_motion_mask() {
-            let e = evaluate(scene, &warped, camera, &queries, None);
+            let e = evaluate(
+                scene,
+                animation.with_locals(&warped),
+                camera,
+                &queries,
+                None,
+            );
             tally.times.evaluations += 1;
             self.previous = Some(e.samples.perceived_parts());
         }

@@ -252,6 +252,7 @@ fn bvh_odd_numbers_and_three_channel_root() {
                 TrackValues::Translation(_) => "T",
                 TrackValues::Rotation(_) => "R",
                 TrackValues::Scale(_) => "S",
+                TrackValues::Weights(_) => "W",
             };
             (t.joint, k)
         })

@@ -11,6 +11,7 @@ mod import;
 mod layering;
 mod malformed;
 mod mocap;
+mod morph;
 mod retarget;
 mod roles;
 mod scenarios;

@@ -741,18 +741,16 @@ fn malformed_wrong_counts() {
         |d| d.json["accessors"][TIMES]["type"] = json!("VEC2"),
         &["accessor 5", "input|times", "VEC2|Vec2"],
     ));
-    // Morph-weight channels are skipped, but a bad one must not crash the reader.
-    cases.push(rig_case(
-        "morph weights channel with UNSIGNED_INT output is skipped",
+    // Morph weights are read now: on a node without morph targets they are an error
+    // (once skipped, when no morph weights were read).
+    cases.extend(rig_cases(
+        "morph weights channel on a node without morph targets",
         |d| {
             d.json["accessors"][TRA]["componentType"] = json!(U32);
             d.json["accessors"][TRA]["type"] = json!("SCALAR");
             d.json["animations"][0]["channels"][1]["target"]["path"] = json!("weights");
         },
-        ok(|r| match r.imported.clips[0].tracks.len() {
-            1 => Ok(()),
-            n => Err(format!("{n} tracks")),
-        }),
+        &["animation 0 channel 1", "node 1", "morph targets"],
     ));
     // Sparse accessors.
     cases.extend(rig_cases(
@@ -1533,6 +1531,175 @@ fn malformed_skin_weights() {
             }
             b => Err(format!("{b:?}")),
         }),
+    ));
+    run(cases);
+}
+
+// ---------------------------------------------------------------------------------
+// Morph targets
+// ---------------------------------------------------------------------------------
+
+// Accessors `morph_rig` adds to the rig's.
+const MORPH: usize = 8;
+const MW: usize = 9;
+
+/// The rig with one morph target on `blade` (its top vertices up by 0.5) and a third
+/// channel in `bend` animating its weight 0 → 1 → 0.5 over the three keys.
+fn morph_rig() -> Doc {
+    let mut d = rig();
+    let delta = d.f32s(&[0., 0., 0., 0., 0., 0., 0., 0.5, 0., 0., 0.5, 0.], "VEC3");
+    let w = d.f32s(&[0.0, 1.0, 0.5], "SCALAR");
+    assert_eq!([delta, w], [MORPH, MW]);
+    d.json["meshes"][0]["primitives"][0]["targets"] = json!([{"POSITION": MORPH}]);
+    let anim = &mut d.json["animations"][0];
+    anim["samplers"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({"input": TIMES, "output": MW, "interpolation": "LINEAR"}));
+    anim["channels"]
+        .as_array_mut()
+        .unwrap()
+        .push(json!({"sampler": 2, "target": {"node": 3, "path": "weights"}}));
+    d
+}
+
+/// The morph rig edited by `edit`, both as `.gltf` and as `.glb`.
+fn morph_cases(name: &str, edit: impl FnOnce(&mut Doc), expect: &[&'static str]) -> [Case; 2] {
+    let mut d = morph_rig();
+    edit(&mut d);
+    [
+        gltf_case(name, &d, err(expect)),
+        glb_case(name, d.glb(), err(expect)),
+    ]
+}
+
+#[test]
+fn malformed_morph_targets() {
+    use viswarp_engine::rig::TrackValues;
+    use viswarp_engine::scene::import::{MAX_IMPORT_MORPH_DISPLACEMENTS, MAX_MORPH_TARGETS};
+    let mut cases = vec![gltf_case(
+        "valid morph target and weights channel",
+        &morph_rig(),
+        ok(|r| {
+            let m = r.imported.meshes[0]
+                .morph
+                .as_ref()
+                .ok_or("no morph targets")?;
+            let tracks = &r.imported.clips[0].tracks;
+            match (&m.defaults[..], &tracks[2].values) {
+                ([w], TrackValues::Weights(v)) if *w == 0.0 && v == &[0.0, 1.0, 0.5] => Ok(()),
+                (d, v) => Err(format!("defaults {d:?}, track {v:?}")),
+            }
+        }),
+    )];
+    cases.extend(morph_cases(
+        "morph target POSITION count differs from the vertices",
+        |d| d.json["accessors"][MORPH]["count"] = json!(3),
+        &[
+            "blade",
+            "morph target 0",
+            "3 position displacements for 4 vertices",
+        ],
+    ));
+    cases.extend(morph_cases(
+        "morph target POSITION declared UNSIGNED_SHORT",
+        |d| d.json["accessors"][MORPH]["componentType"] = json!(U16),
+        &["accessor 8", "morph target 0", "U16|UNSIGNED_SHORT"],
+    ));
+    cases.extend(morph_cases(
+        "morph target POSITION declared VEC2",
+        |d| d.json["accessors"][MORPH]["type"] = json!("VEC2"),
+        &["accessor 8", "morph target 0", "VEC2|Vec2"],
+    ));
+    cases.extend(morph_cases(
+        "morph target POSITION past its buffer view",
+        |d| d.json["accessors"][MORPH]["byteOffset"] = json!(8),
+        &["accessor 8", "morph target 0", "does not fit|buffer view"],
+    ));
+    cases.extend(morph_cases(
+        "NaN in a morph target displacement",
+        |d| d.set_f32(MORPH, 7, f32::NAN),
+        &["blade", "morph target 0", "non-finite"],
+    ));
+    cases.extend(morph_cases(
+        "too many morph targets",
+        |d| {
+            let t = vec![json!({"POSITION": MORPH}); MAX_MORPH_TARGETS + 1];
+            d.json["meshes"][0]["primitives"][0]["targets"] = json!(t);
+        },
+        &["blade", "65 morph targets", "at most 64"],
+    ));
+    cases.extend(morph_cases(
+        "primitives with different morph targets",
+        |d| {
+            let mut other = d.json["meshes"][0]["primitives"][0].clone();
+            other.as_object_mut().unwrap().remove("targets");
+            d.json["meshes"][0]["primitives"]
+                .as_array_mut()
+                .unwrap()
+                .push(other);
+        },
+        &[
+            "blade",
+            "primitive 1 has 0 morph targets",
+            "primitive 0 has 1",
+        ],
+    ));
+    cases.extend(morph_cases(
+        "two default weights for one morph target",
+        |d| d.json["meshes"][0]["weights"] = json!([0.5, 0.5]),
+        &["mesh 'blade'", "2 default morph weights", "1 morph target"],
+    ));
+    cases.extend(morph_cases(
+        "node weights of the wrong length",
+        |d| d.json["nodes"][3]["weights"] = json!([]),
+        &["node 'skinned'", "0 default morph weights"],
+    ));
+    cases.extend(morph_cases(
+        "weights channel with 2 outputs for 3 keys × 1 target",
+        |d| d.json["accessors"][MW]["count"] = json!(2),
+        &["animation 0 channel 2", "need 3 weights", "has 2"],
+    ));
+    cases.extend(morph_cases(
+        "weights channel with 3 keys × 1 target read as 2 targets",
+        |d| {
+            let t = json!([{"POSITION": MORPH}, {"POSITION": MORPH}]);
+            d.json["meshes"][0]["primitives"][0]["targets"] = t;
+        },
+        &["animation 0 channel 2", "need 6 weights", "has 3"],
+    ));
+    cases.extend(morph_cases(
+        "weights channel output declared UNSIGNED_INT",
+        |d| d.json["accessors"][MW]["componentType"] = json!(U32),
+        &["accessor 9", "MorphTargetWeights", "U32|UNSIGNED_INT"],
+    ));
+    cases.extend(morph_cases(
+        "weights channel output declared VEC3",
+        |d| d.json["accessors"][MW]["type"] = json!("VEC3"),
+        &["accessor 9", "MorphTargetWeights", "VEC3|Vec3"],
+    ));
+    cases.extend(morph_cases(
+        "NaN in a weights channel",
+        |d| d.set_f32(MW, 1, f32::NAN),
+        &["animation 0 channel 2", "finite"],
+    ));
+    // Amplification: 1000 nodes instancing a 63-vertex mesh of 64 targets ask for
+    // 1000 × 63 × 64 = 4 032 000 displacements from a file of a few KB.
+    let mut d = Doc::empty();
+    let pts: Vec<f32> = (0..63 * 3).map(|k| (k % 7) as f32).collect();
+    let pos = d.f32s(&pts, "VEC3");
+    let delta = d.f32s(&vec![0.0; 63 * 3], "VEC3");
+    let targets = vec![json!({"POSITION": delta}); MAX_MORPH_TARGETS];
+    d.json["meshes"] = json!([{"name": "many", "primitives": [{
+        "attributes": {"POSITION": pos}, "mode": 4, "targets": targets,
+    }]}]);
+    d.json["nodes"] = json!((0..1000).map(|_| json!({"mesh": 0})).collect::<Vec<_>>());
+    d.json["scenes"] = json!([{"nodes": (0..1000).collect::<Vec<_>>()}]);
+    const { assert!(1000 * 63 * MAX_MORPH_TARGETS > MAX_IMPORT_MORPH_DISPLACEMENTS) };
+    cases.push(gltf_case(
+        "a thousand instances of 64 morph targets",
+        &d,
+        err(&["4000000 morph target displacements", "mesh 'many'"]),
     ));
     run(cases);
 }

@@ -207,6 +207,20 @@ fn retarget_t_pose_source_onto_a_pose_target() {
     );
 
     let out = retarget_clip(&src, &sr, &clip, &tgt, &tr, "raise", 10.0).unwrap();
+    // Morph weights animate the source's own meshes: the retargeted clip has none.
+    let mut with_weights = clip.clone();
+    with_weights.tracks.push(Track {
+        joint: ua,
+        times: vec![0.0, 1.0],
+        values: TrackValues::Weights(vec![0.0, 1.0]),
+        interpolation: Interpolation::Linear,
+    });
+    let dropped = retarget_clip(&src, &sr, &with_weights, &tgt, &tr, "raise", 10.0).unwrap();
+    assert_eq!(dropped.tracks.len(), out.tracks.len());
+    assert!(!dropped
+        .tracks
+        .iter()
+        .any(|t| matches!(t.values, TrackValues::Weights(_))));
     let keys = out.tracks[0].times.len();
     println!(
         "output: {} tracks, {keys} keys, duration {}",

@@ -7,7 +7,7 @@ use std::sync::OnceLock;
 use viswarp_engine::cancel::Cancel;
 use viswarp_engine::eval::{evaluate, FeatureQuery, StepEvaluator, StepRequest};
 use viswarp_engine::features::FeatureKind;
-use viswarp_engine::rig::{apply_units, standard_units, Transform, WarpUnit};
+use viswarp_engine::rig::{apply_units, standard_units, MorphWeights, Transform, WarpUnit};
 use viswarp_engine::scene::library::AssetLibrary;
 use viswarp_engine::scene::{Scene, SceneChanges};
 use viswarp_engine::trace::{Camera, PartMask};
@@ -113,6 +113,7 @@ fn check(
         .evaluate(&StepRequest {
             scene,
             animation: &m,
+            morph: MorphWeights::defaults(),
             units: &units,
             omega: &omega,
             h,
@@ -289,6 +290,7 @@ fn step_rejects_bad_input_with_the_field() {
     let req = StepRequest {
         scene: sc,
         animation: &m,
+        morph: MorphWeights::defaults(),
         units: &units,
         omega: &omega,
         h: 0.05,
@@ -483,6 +485,7 @@ fn one_evaluator_follows_a_moved_occluder_and_a_moved_camera() {
             .evaluate(&StepRequest {
                 scene: s,
                 animation: &m,
+                morph: MorphWeights::defaults(),
                 units: &units,
                 omega: &omega,
                 h: 0.05,
@@ -531,6 +534,7 @@ fn a_playing_clip_rebuilds_the_template_rarely() {
         eval.evaluate(&StepRequest {
             scene: sc,
             animation: &m,
+            morph: MorphWeights::defaults(),
             units: &units,
             omega: &omega,
             h: 0.02,

@@ -8,7 +8,7 @@ use viswarp_engine::error::Input;
 use viswarp_engine::eval::FeatureQuery;
 use viswarp_engine::features::FeatureKind;
 use viswarp_engine::rig::roles::{Role, Side};
-use viswarp_engine::rig::Transform;
+use viswarp_engine::rig::{Pose, Transform};
 use viswarp_engine::scene::{NodeOverride, Scene, SceneChanges, MAX_LIGHTS};
 use viswarp_engine::trace::{Camera, CameraError, Light, LightKind, PartMask, Perception};
 use viswarp_proto::v1 as pb;
@@ -107,11 +107,13 @@ pub fn camera(c: Option<&pb::Camera>, field: &str) -> Result<Camera> {
     r.map_err(|e| camera_error(e, field))
 }
 
-/// Local joint transforms for a pose; unset means the rest pose.
-pub fn pose(scene: &Scene, p: Option<&pb::Pose>, field: &str) -> Result<Vec<Transform>> {
+/// Local joint transforms and morph weights for a pose (a clip's weights; joint
+/// rotations leave every mesh at its default weights); unset means the rest pose.
+pub fn pose(scene: &Scene, p: Option<&pb::Pose>, field: &str) -> Result<Pose> {
     let ch = &scene.character;
-    let mut locals = scene.rest_pose();
-    let Some(p) = p else { return Ok(locals) };
+    let mut pose = Pose::new(scene.rest_pose());
+    let Some(p) = p else { return Ok(pose) };
+    let locals = &mut pose.locals;
     match &p.source {
         None => {}
         Some(pb::pose::Source::Joints(jp)) => {
@@ -158,10 +160,10 @@ pub fn pose(scene: &Scene, p: Option<&pb::Pose>, field: &str) -> Result<Vec<Tran
             if !ct.time_s.is_finite() {
                 return Err(invalid(format!("{field}.clip.time_s"), "must be finite"));
             }
-            clip.sample(clip.clip_time(ct.time_s, ct.r#loop), &mut locals);
+            clip.sample_pose(clip.clip_time(ct.time_s, ct.r#loop), &mut pose);
         }
     }
-    Ok(locals)
+    Ok(pose)
 }
 
 pub fn feature_kind(kind: i32, field: &str) -> Result<FeatureKind> {

@@ -1,7 +1,8 @@
 //! The 2W + 1 evaluations of one control step, made cheap and kept exact
 //! (docs/design.md §5).
 //!
-//! Enters: a [`Scene`], the animation pose m(t), the warping units and ω, the
+//! Enters: a [`Scene`], the animation pose m(t) (its morph weights kept by every
+//! perturbation: units move joints only), the warping units and ω, the
 //! finite-difference step h, a [`Camera`], feature queries and the previous frame's
 //! mask. Leaves: [`StepValues`]: the features of θ = m(t) ⊕ ω and of every
 //! θ ± h·e_k, equal to running [`evaluate`](super::evaluate) on each of those poses
@@ -52,7 +53,7 @@ use super::{FeatureQuery, StageTimes};
 use crate::cancel::Cancel;
 use crate::error::{EngineError, Input, Result};
 use crate::features::{feature_for, FeatureOutput};
-use crate::rig::{try_apply_units, Transform, WarpUnit};
+use crate::rig::{try_apply_units, MorphWeights, PoseRef, Transform, WarpUnit};
 use crate::scene::{CharacterBvh, Scene};
 use crate::trace::{Camera, PartId, PartMask, PixelTracer, TraceStats, TriangleSet};
 use glam::Vec3A;
@@ -85,6 +86,8 @@ pub struct StepRequest<'a> {
     pub scene: &'a Scene,
     /// m(t), local joint transforms.
     pub animation: &'a [Transform],
+    /// m(t)'s morph weights ([`MorphWeights::defaults`]: every mesh at its defaults).
+    pub morph: &'a MorphWeights,
     pub units: &'a [WarpUnit],
     /// ω, one value per unit.
     pub omega: &'a [f64],
@@ -225,13 +228,17 @@ impl StepEvaluator {
             Some(t) => CharacterBvh::Refit(&t.set),
             None => CharacterBvh::Build(TEMPLATE_BUILD),
         };
-        let (mut posed, mut pose_times) = scene.pose_character(&theta, bvh);
+        let pose = PoseRef {
+            locals: &theta,
+            morph: req.morph,
+        };
+        let (mut posed, mut pose_times) = scene.pose_character(pose, bvh);
         let loose = self
             .template
             .as_ref()
             .is_none_or(|t| posed.set.bvh_area() > REBUILD_AREA_RATIO * t.area);
         if loose {
-            (posed, pose_times) = scene.pose_character(&theta, CharacterBvh::Build(TEMPLATE_BUILD));
+            (posed, pose_times) = scene.pose_character(pose, CharacterBvh::Build(TEMPLATE_BUILD));
             self.template_generation += 1;
             self.rebuilds += 1;
             self.template = Some(Template {

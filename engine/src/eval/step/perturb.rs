@@ -7,7 +7,7 @@ use super::StageTimes;
 use super::{inflated, Ctx, StepRequest};
 use crate::features::{feature_for, FeatureInput};
 use crate::ms;
-use crate::rig::{apply_units, local_to_model, skin_vertex, Transform};
+use crate::rig::{apply_units, local_to_model, skin_vertex_of, Transform};
 use crate::scene::{triangle_over, MeshBind};
 use crate::trace::{
     shadow_segments_meet, PixelTracer, PixelWindow, SampleBuffer, Shading, TraceStats, TriangleSet,
@@ -121,19 +121,22 @@ pub(super) fn perturb(
     let t1 = Instant::now();
     times.pose_ms = ms(t0);
 
-    // Skin the moved vertices, rewrite the moved triangles.
+    // Skin the moved vertices (from the reference's morphed positions), rewrite the
+    // moved triangles.
     for (mi, list) in fp.vertices.iter().enumerate() {
         let mesh = &scene.character.meshes[mi];
+        let bind = posed.bind_positions(mi, mesh);
         let dst = &mut s.vertices[mi];
         match &mesh.bind {
             MeshBind::Skinned(sk) => {
                 for &v in list {
-                    dst[v as usize] = skin_vertex(sk, &s.skin, v as usize);
+                    let v = v as usize;
+                    dst[v] = skin_vertex_of(sk, bind[v], &s.skin, v);
                 }
             }
-            MeshBind::Rigid { joint, positions } => {
+            MeshBind::Rigid { joint, .. } => {
                 for &v in list {
-                    dst[v as usize] = s.model[*joint].transform_point3(positions[v as usize]);
+                    dst[v as usize] = s.model[*joint].transform_point3(bind[v as usize]);
                 }
             }
         }
