@@ -237,6 +237,8 @@ fn precheck(bytes: &[u8]) -> Result<()> {
             )));
         }
     }
+    // Data-URI buffers that hold an image, decoded once each.
+    let mut decoded: Vec<Option<Option<Vec<u8>>>> = vec![None; root.buffers.len()];
     for (i, image) in root.images.iter().enumerate() {
         // `gltf` unwraps these three when it reads an image.
         let Some(view) = image
@@ -254,10 +256,16 @@ fn precheck(bytes: &[u8]) -> Result<()> {
         }
         let start = view.byte_offset.map_or(0, |o| o.0) as usize;
         let end = start.saturating_add(view.byte_length.0 as usize);
-        let bytes = match (view.buffer.value(), gltf.blob.as_deref()) {
-            (0, Some(blob)) => blob.get(start.min(blob.len())..end.min(blob.len())),
-            _ => None,
+        let b = view.buffer.value();
+        let buffer = match root.buffers.get(b).and_then(|x| x.uri.as_deref()) {
+            Some(uri) => match decoded.get_mut(b) {
+                Some(slot) => slot.get_or_insert_with(|| data_uri_bytes(uri)).as_deref(),
+                None => None,
+            },
+            None if b == 0 => gltf.blob.as_deref(),
+            None => None,
         };
+        let bytes = buffer.and_then(|d| d.get(start.min(d.len())..end.min(d.len())));
         if let Some(bytes) = bytes {
             let dims = image::ImageReader::new(std::io::Cursor::new(bytes))
                 .with_guessed_format()
@@ -322,6 +330,16 @@ fn precheck(bytes: &[u8]) -> Result<()> {
         }
     }
     Ok(())
+}
+
+/// The bytes of a `data:` URI's payload, parsed as `gltf` parses it (base64 after
+/// `;base64,`, else the whole rest); `None` when it is not valid base64 (the import then
+/// reports it).
+fn data_uri_bytes(uri: &str) -> Option<Vec<u8>> {
+    let rest = uri.strip_prefix("data:")?;
+    let mut parts = rest.split(";base64,");
+    let first = parts.next()?;
+    base64::decode(parts.next().unwrap_or(first)).ok()
 }
 
 /// Checks that the elements `count` declares lie inside `view`.

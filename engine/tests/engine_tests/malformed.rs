@@ -1703,3 +1703,83 @@ fn malformed_morph_targets() {
     ));
     run(cases);
 }
+
+/// A PNG that is only its header: signature, IHDR (8-bit grey, `w` × `h`), an IDAT with
+/// an empty zlib stream, IEND; enough for the dimensions, far too little for the pixels.
+fn png_header(w: u32, h: u32) -> Vec<u8> {
+    fn crc32(bytes: &[u8]) -> u32 {
+        let mut c = 0xffff_ffffu32;
+        for &b in bytes {
+            c ^= b as u32;
+            for _ in 0..8 {
+                c = if c & 1 != 0 {
+                    0xedb8_8320 ^ (c >> 1)
+                } else {
+                    c >> 1
+                };
+            }
+        }
+        !c
+    }
+    let mut out = b"\x89PNG\r\n\x1a\n".to_vec();
+    let mut chunk = |kind: &[u8], data: &[u8]| {
+        out.extend_from_slice(&(data.len() as u32).to_be_bytes());
+        let body = [kind, data].concat();
+        out.extend_from_slice(&body);
+        out.extend_from_slice(&crc32(&body).to_be_bytes());
+    };
+    let ihdr = [&w.to_be_bytes()[..], &h.to_be_bytes(), &[8, 0, 0, 0, 0]].concat();
+    chunk(b"IHDR", &ihdr);
+    chunk(b"IDAT", &[0x78, 0x9c, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01]);
+    chunk(b"IEND", &[]);
+    out
+}
+
+/// An 8192² texture is refused from its header, whether its buffer view lies in the
+/// GLB's BIN chunk or in a `data:` URI buffer of a `.gltf` (which once skipped the
+/// check and decoded the whole zero-filled image).
+#[test]
+fn malformed_texture_over_the_pixel_limit() {
+    let mut cases = Vec::new();
+    for (what, w, h) in [("8192 × 8192", 8192, 8192), ("4097 × 4096", 4097, 4096)] {
+        let (mut d, _) = textured_rig();
+        let png = png_header(w, h);
+        let view = d.add_view(&png);
+        d.json["images"][0]["bufferView"] = json!(view);
+        let expect = &["image 0", "16777216 pixels", "4096²"];
+        cases.push(gltf_case(
+            &format!("{what} PNG in a data: URI buffer"),
+            &d,
+            err(expect),
+        ));
+        cases.push(glb_case(
+            &format!("{what} PNG in the BIN chunk"),
+            d.glb(),
+            err(expect),
+        ));
+        // The same image in a second buffer, a data: URI, beside the GLB's BIN chunk.
+        let mut g = d.clone();
+        let uri = format!("data:application/octet-stream;base64,{}", base64(&png));
+        let b = g.push("buffers", json!({"byteLength": png.len(), "uri": uri}));
+        let v = g.push(
+            "bufferViews",
+            json!({"buffer": b, "byteOffset": 0, "byteLength": png.len()}),
+        );
+        g.json["images"][0]["bufferView"] = json!(v);
+        cases.push(glb_case(
+            &format!("{what} PNG in a data: URI beside BIN"),
+            g.glb(),
+            err(expect),
+        ));
+    }
+    // At the limit it passes the check (and then fails to decode: the pixels are missing).
+    let (mut d, _) = textured_rig();
+    let view = d.add_view(&png_header(4096, 4096));
+    d.json["images"][0]["bufferView"] = json!(view);
+    cases.push(gltf_case(
+        "4096 × 4096 PNG header without pixels",
+        &d,
+        err(&["image|png|decod|glTF"]),
+    ));
+    run(cases);
+}
