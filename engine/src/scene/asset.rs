@@ -71,8 +71,17 @@ impl AssetRecord {
         let uv = size_of::<[f32; 2]>();
         let mut n = 0usize;
         let a = &self.imported;
+        // Morph displacements are shared (Arc) between the imported and character forms.
+        let mut morphs: Vec<*const [Vec<glam::Vec3>]> = Vec::new();
+        let mut morph = |m: &Option<crate::rig::MorphTargets>| match m {
+            Some(t) if !morphs.contains(&Arc::as_ptr(&t.deltas)) => {
+                morphs.push(Arc::as_ptr(&t.deltas));
+                t.deltas.iter().map(|d| d.len() * vertex).sum::<usize>()
+            }
+            _ => 0,
+        };
         for m in &a.meshes {
-            n += m.positions.len() * vertex + m.triangles.len() * triangle;
+            n += m.positions.len() * vertex + m.triangles.len() * triangle + morph(&m.morph);
             if let Binding::Skinned { joints, .. } = &m.binding {
                 n += joints.len() * influence;
             }

@@ -1,4 +1,5 @@
-//! Scene assembly limits: what a whole scene may hold, over all its assets.
+//! Scene assembly limits: what a whole scene may hold over all its assets, and BVH
+//! builds that stay shallow and quick on hostile (coincident) geometry.
 use std::sync::Arc;
 use viswarp_engine::scene::library::{import_asset, AssetLibrary};
 use viswarp_engine::scene::{Scene, MAX_SCENE_TRIANGLES};
@@ -34,7 +35,7 @@ fn glb_with_triangles(n: usize) -> Vec<u8> {
         ]
     });
     let mut j = serde_json::to_vec(&json).unwrap();
-    while j.len() % 4 != 0 {
+    while !j.len().is_multiple_of(4) {
         j.push(b' ');
     }
     let total = 12 + 8 + j.len() + 8 + bin.len();
@@ -51,7 +52,7 @@ fn glb_with_triangles(n: usize) -> Vec<u8> {
     out
 }
 
-const N: usize = 5_000;
+const N: usize = 130_000;
 
 #[test]
 fn a_scene_holds_at_most_two_million_triangles_over_all_its_assets() {
@@ -79,4 +80,11 @@ fn a_scene_holds_at_most_two_million_triangles_over_all_its_assets() {
     spec.environments = vec![wall; 2];
     let scene = Scene::build(spec).unwrap();
     assert!(scene.environment.len() >= 260_000);
+    // 260 000 coincident triangles once built a BVH as deep as the input is long, in a
+    // quadratic build (vendor/obvhs/PATCHES.md); now it is as shallow as any other.
+    let depth = scene.environment.bvh.as_ref().unwrap().max_depth;
+    assert!(
+        depth <= 96,
+        "BVH depth {depth} over 260 000 coincident triangles"
+    );
 }
