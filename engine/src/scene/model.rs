@@ -45,7 +45,13 @@ pub struct Scene {
     /// Part id of every character triangle, mesh after mesh.
     triangle_part: Vec<PartId>,
     prop_part: Vec<PartId>,
+    /// This build's character triangle stream (unique per build: parts and props may
+    /// differ between builds of one spec).
+    character_stream: u64,
 }
+
+/// The last [`Scene::character_stream`] handed out.
+static STREAMS: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 impl Scene {
     /// The clip `name` (empty: the first) of clip asset `asset`, retargeted by role onto
@@ -191,6 +197,7 @@ impl Scene {
             triangle_part,
             prop_part,
             rest_character: TriangleSet::default(),
+            character_stream: STREAMS.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1,
             roles,
             clips,
         };
@@ -277,6 +284,7 @@ impl Scene {
             triangle_part: &self.triangle_part,
             props: &self.props,
             prop_part: &self.prop_part,
+            stream: self.character_stream,
         }
     }
 

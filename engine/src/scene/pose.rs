@@ -6,10 +6,11 @@
 //! Leaves: a [`PosedCharacter`] (model and skinning matrices, the morphed base positions,
 //! world vertices, the triangle set) and [`PoseTimes`].
 use super::character::{CharacterMesh, CharacterModel, MeshBind};
-use super::static_model::{push_triangles, StaticModel};
+use super::static_model::{push_triangles, triangle_over, StaticModel};
 use crate::rig::{local_to_model, skin_positions_of, PoseRef};
 use crate::trace::{PartId, TriangleSet, TriangleSetBuilder};
 use glam::{Mat4, Vec3};
+use obvhs::triangle::Triangle;
 use obvhs::BvhBuildParams;
 use std::sync::Arc;
 use std::time::Instant;
@@ -97,6 +98,8 @@ pub(super) struct CharacterParts<'a> {
     pub triangle_part: &'a [PartId],
     pub props: &'a [Prop],
     pub prop_part: &'a [PartId],
+    /// The scene's character triangle stream (see [`TriangleSet::stream`]).
+    pub stream: u64,
 }
 
 impl CharacterParts<'_> {
@@ -127,7 +130,19 @@ pub(super) fn pose_character(
         .zip(&parts.character.inverse_bind)
         .map(|(m, ib)| *m * *ib)
         .collect();
-    let mut out = TriangleSetBuilder::with_capacity(parts.triangle_count());
+    // Refitting a template of the same stream needs only the new positions: its parts,
+    // albedo and textures are copied whole instead of pushed triangle by triangle.
+    let same_stream = match bvh {
+        CharacterBvh::Refit(t) => t.stream == parts.stream && parts.stream != 0,
+        CharacterBvh::Build(_) => false,
+    };
+    let mut flat: Vec<Triangle> = Vec::new();
+    let mut out = TriangleSetBuilder::default();
+    if same_stream {
+        flat.reserve(parts.triangle_count());
+    } else {
+        out = TriangleSetBuilder::with_capacity(parts.triangle_count());
+    }
     let mut vertices = Vec::with_capacity(parts.character.meshes.len());
     let mut morphed = Vec::new();
     let mut k = 0;
@@ -150,26 +165,49 @@ pub(super) fn pose_character(
             morphed.push((mi, m));
         }
         let first = k;
-        push_triangles(
-            &mut out,
-            &world,
-            &mesh.triangles,
-            mesh.texture.as_ref(),
-            mesh.albedo,
-            |t| parts.triangle_part[first + t],
-        );
+        if same_stream {
+            flat.extend(mesh.triangles.iter().map(|t| triangle_over(&world, t)));
+        } else {
+            push_triangles(
+                &mut out,
+                &world,
+                &mesh.triangles,
+                mesh.texture.as_ref(),
+                mesh.albedo,
+                |t| parts.triangle_part[first + t],
+            );
+        }
         k += mesh.triangles.len();
         vertices.push(world);
     }
     for (prop, &pid) in parts.props.iter().zip(parts.prop_part) {
-        prop.model.push_into(prop.transform(&model), pid, &mut out);
+        let xf = prop.transform(&model);
+        if same_stream {
+            flat.extend((0..prop.model.triangles.len()).map(|k| prop.model.triangle(xf, k)));
+        } else {
+            prop.model.push_into(xf, pid, &mut out);
+        }
     }
     let skin_ms = ms(t1);
     let t2 = Instant::now();
-    let set = match bvh {
-        CharacterBvh::Build(params) => out.build_with(params),
-        CharacterBvh::Refit(template) => out.refit(template),
+    let refit = match bvh {
+        CharacterBvh::Refit(template) if same_stream => {
+            TriangleSet::refit_positions(template, &flat)
+        }
+        _ => None,
     };
+    let mut set = match (refit, bvh) {
+        (Some(set), _) => set,
+        (None, CharacterBvh::Build(params)) => out.build_with(params),
+        (None, CharacterBvh::Refit(template)) if same_stream => {
+            // A template of this stream without a BVH: build from the pushed stream.
+            let mut out = TriangleSetBuilder::with_capacity(flat.len());
+            repush(parts, &vertices, &model, &mut out);
+            out.refit(template)
+        }
+        (None, CharacterBvh::Refit(template)) => out.refit(template),
+    };
+    set.stream = parts.stream;
     (
         PosedCharacter {
             model,
@@ -184,4 +222,30 @@ pub(super) fn pose_character(
             bvh_ms: ms(t2),
         },
     )
+}
+
+/// The character's triangles pushed in stream order (the slow path's builder), from
+/// posed vertices and joint matrices.
+fn repush(
+    parts: &CharacterParts<'_>,
+    vertices: &[Vec<Vec3>],
+    model: &[Mat4],
+    out: &mut TriangleSetBuilder,
+) {
+    let mut k = 0;
+    for (mesh, world) in parts.character.meshes.iter().zip(vertices) {
+        let first = k;
+        push_triangles(
+            out,
+            world,
+            &mesh.triangles,
+            mesh.texture.as_ref(),
+            mesh.albedo,
+            |t| parts.triangle_part[first + t],
+        );
+        k += mesh.triangles.len();
+    }
+    for (prop, &pid) in parts.props.iter().zip(parts.prop_part) {
+        prop.model.push_into(prop.transform(model), pid, out);
+    }
 }

@@ -84,6 +84,10 @@ pub struct TriangleSet {
     pub bvh: Option<Bvh2>,
     /// BVH slot `k` holds input triangle `order[k]` (what a refit needs).
     pub order: Vec<u32>,
+    /// Which triangle stream this set was made from (a scene's character: the same
+    /// triangles with the same parts, albedo and textures in every pose); 0: unknown.
+    /// Two sets of one stream differ only in positions and boxes.
+    pub stream: u64,
 }
 
 /// Accumulates triangles for a [`TriangleSet`].
@@ -174,8 +178,43 @@ impl TriangleSetBuilder {
             return self.build();
         }
         let mut set = self.set.permuted(template.order.clone(), tbvh.clone());
-        let bvh = set.bvh.as_mut().expect("just set");
-        let tris = &set.tris;
+        set.refit_boxes();
+        set
+    }
+}
+
+impl TriangleSet {
+    /// `template` (a set of the same stream, another pose) with its triangles replaced
+    /// by `tris`, given in input order, and its boxes refit. Parts, albedo and
+    /// textures are the template's, copied rather than gathered triangle by triangle:
+    /// the same set as [`TriangleSetBuilder::refit`] over the same triangles gives.
+    /// `None` when `template` has no BVH or another triangle count.
+    pub fn refit_positions(template: &TriangleSet, tris: &[Triangle]) -> Option<TriangleSet> {
+        let bvh = template.bvh.as_ref()?;
+        if template.order.len() != tris.len() {
+            return None;
+        }
+        let mut set = TriangleSet {
+            tris: template.order.iter().map(|&i| tris[i as usize]).collect(),
+            part: template.part.clone(),
+            albedo: template.albedo.clone(),
+            texture: template.texture.clone(),
+            uv: template.uv.clone(),
+            textures: template.textures.clone(),
+            bvh: Some(bvh.clone()),
+            order: template.order.clone(),
+            stream: template.stream,
+        };
+        set.refit_boxes();
+        Some(set)
+    }
+
+    /// Every leaf box from its triangles, then every inner box from its children.
+    fn refit_boxes(&mut self) {
+        let Some(bvh) = self.bvh.as_mut() else {
+            return;
+        };
+        let tris = &self.tris;
         bvh.nodes.par_chunks_mut(1024).for_each(|nodes| {
             for node in nodes.iter_mut().filter(|n| n.is_leaf()) {
                 let (a, n) = (node.first_index as usize, node.prim_count as usize);
@@ -186,7 +225,6 @@ impl TriangleSetBuilder {
             }
         });
         bvh.refit_all();
-        set
     }
 }
 
@@ -214,6 +252,7 @@ impl TriangleSet {
             textures: self.textures,
             bvh: Some(bvh),
             order,
+            stream: self.stream,
         }
     }
 }
@@ -229,6 +268,7 @@ impl TriangleSet {
         self.uv.clone_from(&other.uv);
         self.textures.clone_from(&other.textures);
         self.order.clone_from(&other.order);
+        self.stream = other.stream;
         match (&mut self.bvh, &other.bvh) {
             (Some(mine), Some(theirs))
                 if mine.primitive_indices.len() == theirs.primitive_indices.len() =>

@@ -269,8 +269,8 @@ async fn run_blocking<T: Send + 'static>(
     f: impl FnOnce() -> T + Send + 'static,
 ) -> Result<T, tonic::Status> {
     let (_permit, lane) = state.evaluation_permit(tenant, cost).await;
-    let pool = lane.pool();
-    tokio::task::spawn_blocking(move || pool.install(f))
+    let slot = lane.pool();
+    tokio::task::spawn_blocking(move || slot.pool.install(f))
         .await
         .map_err(|e| tonic::Status::internal(format!("evaluation task failed: {e}")))
 }
