@@ -223,6 +223,7 @@ pub async fn run(client: &Client, a: LoadArgs) -> Result<()> {
     let start = tokio::time::Instant::now() + Duration::from_millis(50);
     let end = start + Duration::from_secs_f64(a.duration);
     let wall0 = Instant::now();
+    let cpu0 = process_cpu_s();
     let mut tasks = Vec::new();
     for i in 0..a.sessions {
         tasks.push(tokio::spawn(run_session(
@@ -279,6 +280,8 @@ pub async fn run(client: &Client, a: LoadArgs) -> Result<()> {
         }
     }
     let throughput = ok as f64 / wall;
+    // What the generator itself took from the machine the server shares.
+    let cpu = process_cpu_s().zip(cpu0).map(|(b, a)| b - a);
     let offered = a.rate * a.sessions as f64;
     let q = |h: &Histogram<u64>, p: f64| {
         if h.is_empty() {
@@ -335,6 +338,18 @@ pub async fn run(client: &Client, a: LoadArgs) -> Result<()> {
             ),
         ],
         vec![
+            "load generator CPU".into(),
+            match cpu {
+                Some(c) => format!(
+                    "{:.2} core-s over {wall:.1} s ({:.0}% of one core, {:.2} ms per frame)",
+                    c,
+                    100.0 * c / wall,
+                    1e3 * c / sent.max(1) as f64
+                ),
+                None => "n/a".into(),
+            },
+        ],
+        vec![
             "session opens (p50 / max)".into(),
             format!(
                 "{opens} ({:.1} / {:.1} ms)",
@@ -373,6 +388,7 @@ pub async fn run(client: &Client, a: LoadArgs) -> Result<()> {
             "server_ms_per_frame": server_ms / ok.max(1) as f64,
             "evaluations_per_frame": evals as f64 / ok.max(1) as f64,
             "session_opens": opens,
+            "generator_cpu_s": cpu,
             "open_latency_ms": {"p50": q(&open, 0.5), "max": if open.is_empty() { 0.0 } else { ms(open.max()) }},
             "errors": errors,
         });
@@ -381,4 +397,25 @@ pub async fn run(client: &Client, a: LoadArgs) -> Result<()> {
         println!("wrote {}", path.display());
     }
     Ok(())
+}
+
+/// User + system CPU seconds this process has used (`None` where getrusage fails).
+#[cfg(not(unix))]
+fn process_cpu_s() -> Option<f64> {
+    None
+}
+
+/// User + system CPU seconds this process has used (`None` where getrusage fails).
+#[cfg(unix)]
+fn process_cpu_s() -> Option<f64> {
+    let mut u = std::mem::MaybeUninit::<libc::rusage>::uninit();
+    // SAFETY: getrusage writes a whole rusage on success.
+    let r = unsafe { libc::getrusage(libc::RUSAGE_SELF, u.as_mut_ptr()) };
+    if r != 0 {
+        return None;
+    }
+    // SAFETY: initialised by the successful call above.
+    let u = unsafe { u.assume_init() };
+    let s = |t: libc::timeval| t.tv_sec as f64 + t.tv_usec as f64 * 1e-6;
+    Some(s(u.ru_utime) + s(u.ru_stime))
 }
