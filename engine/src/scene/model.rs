@@ -305,7 +305,23 @@ impl Scene {
         pose: impl Into<PoseRef<'p>>,
         bvh: CharacterBvh<'_>,
     ) -> (PosedCharacter, PoseTimes) {
-        pose::pose_character(&self.character_parts_for_posing(), pose.into(), bvh)
+        pose::pose_character(&self.character_parts_for_posing(), pose.into(), bvh, None)
+    }
+
+    /// [`Scene::pose_character`], refitting into `recycle` (an earlier pose's set over
+    /// the same template) instead of allocating and copying a new set.
+    pub fn pose_character_reusing<'p>(
+        &self,
+        pose: impl Into<PoseRef<'p>>,
+        bvh: CharacterBvh<'_>,
+        recycle: Option<TriangleSet>,
+    ) -> (PosedCharacter, PoseTimes) {
+        pose::pose_character(
+            &self.character_parts_for_posing(),
+            pose.into(),
+            bvh,
+            recycle,
+        )
     }
 
     /// Part ids of the character's mesh triangles (mesh after mesh) and of each prop.

@@ -118,6 +118,7 @@ pub(super) fn pose_character(
     parts: &CharacterParts<'_>,
     pose: PoseRef<'_>,
     bvh: CharacterBvh<'_>,
+    recycle: Option<TriangleSet>,
 ) -> (PosedCharacter, PoseTimes) {
     let t0 = Instant::now();
     let skel = &parts.character.skeleton;
@@ -192,7 +193,15 @@ pub(super) fn pose_character(
     let t2 = Instant::now();
     let refit = match bvh {
         CharacterBvh::Refit(template) if same_stream => {
-            TriangleSet::refit_positions(template, &flat)
+            let mut old = recycle;
+            let in_place = old
+                .as_mut()
+                .is_some_and(|set| set.refit_positions_in_place(template, &flat));
+            if in_place {
+                old
+            } else {
+                TriangleSet::refit_positions(template, &flat)
+            }
         }
         _ => None,
     };

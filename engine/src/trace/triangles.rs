@@ -88,7 +88,12 @@ pub struct TriangleSet {
     /// triangles with the same parts, albedo and textures in every pose); 0: unknown.
     /// Two sets of one stream differ only in positions and boxes.
     pub stream: u64,
+    /// Which BVH build this set's topology comes from (kept by refits); 0: none.
+    pub topology: u64,
 }
+
+/// The last [`TriangleSet::topology`] handed out.
+static TOPOLOGIES: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 /// Accumulates triangles for a [`TriangleSet`].
 #[derive(Default)]
@@ -163,7 +168,9 @@ impl TriangleSetBuilder {
         let mut bvh = build_bvh2_from_tris(&self.set.tris, params, &mut Duration::default());
         let order = std::mem::take(&mut bvh.primitive_indices);
         bvh.primitive_indices = (0..order.len() as u32).collect();
-        self.set.permuted(order, bvh)
+        let mut set = self.set.permuted(order, bvh);
+        set.topology = TOPOLOGIES.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        set
     }
 
     /// Like [`TriangleSetBuilder::build`], but keeps the BVH topology of `template`
@@ -178,6 +185,7 @@ impl TriangleSetBuilder {
             return self.build();
         }
         let mut set = self.set.permuted(template.order.clone(), tbvh.clone());
+        set.topology = template.topology;
         set.refit_boxes();
         set
     }
@@ -204,9 +212,32 @@ impl TriangleSet {
             bvh: Some(bvh.clone()),
             order: template.order.clone(),
             stream: template.stream,
+            topology: template.topology,
         };
         set.refit_boxes();
         Some(set)
+    }
+
+    /// [`TriangleSet::refit_positions`] into this set, when it is already a refit of
+    /// `template` (same stream, same BVH build): only the triangles are rewritten and
+    /// the boxes refit, nothing is allocated or copied. `false` (and this set untouched)
+    /// otherwise.
+    pub fn refit_positions_in_place(&mut self, template: &TriangleSet, tris: &[Triangle]) -> bool {
+        let fits = self.stream != 0
+            && self.stream == template.stream
+            && self.topology != 0
+            && self.topology == template.topology
+            && self.tris.len() == tris.len()
+            && self.order.len() == tris.len()
+            && self.bvh.is_some();
+        if !fits {
+            return false;
+        }
+        for (t, &i) in self.tris.iter_mut().zip(&self.order) {
+            *t = tris[i as usize];
+        }
+        self.refit_boxes();
+        true
     }
 
     /// Every leaf box from its triangles, then every inner box from its children.
@@ -253,6 +284,7 @@ impl TriangleSet {
             bvh: Some(bvh),
             order,
             stream: self.stream,
+            topology: self.topology,
         }
     }
 }
@@ -269,6 +301,7 @@ impl TriangleSet {
         self.textures.clone_from(&other.textures);
         self.order.clone_from(&other.order);
         self.stream = other.stream;
+        self.topology = other.topology;
         match (&mut self.bvh, &other.bvh) {
             (Some(mine), Some(theirs))
                 if mine.primitive_indices.len() == theirs.primitive_indices.len() =>

@@ -232,7 +232,9 @@ impl StepEvaluator {
             locals: &theta,
             morph: req.morph,
         };
-        let (mut posed, mut pose_times) = scene.pose_character(pose, bvh);
+        // The last reference's set is refit in place when it shares the template.
+        let recycle = self.reference.posed.take().map(|p| p.set);
+        let (mut posed, mut pose_times) = scene.pose_character_reusing(pose, bvh, recycle);
         let loose = self
             .template
             .as_ref()
