@@ -10,7 +10,6 @@ use super::static_model::{push_triangles, triangle_over, StaticModel};
 use crate::rig::{local_to_model, skin_positions_of, PoseRef};
 use crate::trace::{PartId, TriangleSet, TriangleSetBuilder};
 use glam::{Mat4, Vec3};
-use obvhs::triangle::Triangle;
 use obvhs::BvhBuildParams;
 use std::sync::Arc;
 use std::time::Instant;
@@ -131,17 +130,21 @@ pub(super) fn pose_character(
         .zip(&parts.character.inverse_bind)
         .map(|(m, ib)| *m * *ib)
         .collect();
-    // Refitting a template of the same stream needs only the new positions: its parts,
-    // albedo and textures are copied whole instead of pushed triangle by triangle.
-    let same_stream = match bvh {
-        CharacterBvh::Refit(t) => t.stream == parts.stream && parts.stream != 0,
-        CharacterBvh::Build(_) => false,
+    // Refitting a template of the same stream needs only the new positions, written
+    // straight into their BVH slots: parts, albedo and textures are the template's. The
+    // set written is the last pose's when it shares the template (nothing copied), else
+    // a copy of the template.
+    let template = match bvh {
+        CharacterBvh::Refit(t) if t.refit_target(parts.stream, parts.triangle_count()) => Some(t),
+        _ => None,
     };
-    let mut flat: Vec<Triangle> = Vec::new();
+    let mut dest: Option<TriangleSet> = template.map(|t| match recycle {
+        Some(old) if old.refits(t) => old,
+        _ => t.clone(),
+    });
+    let slot_of: &[u32] = template.map_or(&[], |t| &t.slot_of);
     let mut out = TriangleSetBuilder::default();
-    if same_stream {
-        flat.reserve(parts.triangle_count());
-    } else {
+    if dest.is_none() {
         out = TriangleSetBuilder::with_capacity(parts.triangle_count());
     }
     let mut vertices = Vec::with_capacity(parts.character.meshes.len());
@@ -166,8 +169,10 @@ pub(super) fn pose_character(
             morphed.push((mi, m));
         }
         let first = k;
-        if same_stream {
-            flat.extend(mesh.triangles.iter().map(|t| triangle_over(&world, t)));
+        if let Some(d) = dest.as_mut() {
+            for (t, tri) in mesh.triangles.iter().enumerate() {
+                d.tris[slot_of[first + t] as usize] = triangle_over(&world, tri);
+            }
         } else {
             push_triangles(
                 &mut out,
@@ -183,37 +188,23 @@ pub(super) fn pose_character(
     }
     for (prop, &pid) in parts.props.iter().zip(parts.prop_part) {
         let xf = prop.transform(&model);
-        if same_stream {
-            flat.extend((0..prop.model.triangles.len()).map(|k| prop.model.triangle(xf, k)));
+        if let Some(d) = dest.as_mut() {
+            for t in 0..prop.model.triangles.len() {
+                d.tris[slot_of[k + t] as usize] = prop.model.triangle(xf, t);
+            }
         } else {
             prop.model.push_into(xf, pid, &mut out);
         }
+        k += prop.model.triangles.len();
     }
     let skin_ms = ms(t1);
     let t2 = Instant::now();
-    let refit = match bvh {
-        CharacterBvh::Refit(template) if same_stream => {
-            let mut old = recycle;
-            let in_place = old
-                .as_mut()
-                .is_some_and(|set| set.refit_positions_in_place(template, &flat));
-            if in_place {
-                old
-            } else {
-                TriangleSet::refit_positions(template, &flat)
-            }
+    let mut set = match (dest, bvh) {
+        (Some(mut d), _) => {
+            d.refit_boxes();
+            d
         }
-        _ => None,
-    };
-    let mut set = match (refit, bvh) {
-        (Some(set), _) => set,
         (None, CharacterBvh::Build(params)) => out.build_with(params),
-        (None, CharacterBvh::Refit(template)) if same_stream => {
-            // A template of this stream without a BVH: build from the pushed stream.
-            let mut out = TriangleSetBuilder::with_capacity(flat.len());
-            repush(parts, &vertices, &model, &mut out);
-            out.refit(template)
-        }
         (None, CharacterBvh::Refit(template)) => out.refit(template),
     };
     set.stream = parts.stream;
@@ -231,30 +222,4 @@ pub(super) fn pose_character(
             bvh_ms: ms(t2),
         },
     )
-}
-
-/// The character's triangles pushed in stream order (the slow path's builder), from
-/// posed vertices and joint matrices.
-fn repush(
-    parts: &CharacterParts<'_>,
-    vertices: &[Vec<Vec3>],
-    model: &[Mat4],
-    out: &mut TriangleSetBuilder,
-) {
-    let mut k = 0;
-    for (mesh, world) in parts.character.meshes.iter().zip(vertices) {
-        let first = k;
-        push_triangles(
-            out,
-            world,
-            &mesh.triangles,
-            mesh.texture.as_ref(),
-            mesh.albedo,
-            |t| parts.triangle_part[first + t],
-        );
-        k += mesh.triangles.len();
-    }
-    for (prop, &pid) in parts.props.iter().zip(parts.prop_part) {
-        prop.model.push_into(prop.transform(model), pid, out);
-    }
 }

@@ -90,6 +90,8 @@ pub struct TriangleSet {
     pub stream: u64,
     /// Which BVH build this set's topology comes from (kept by refits); 0: none.
     pub topology: u64,
+    /// The inverse of `order`: input triangle `i` sits in BVH slot `slot_of[i]`.
+    pub slot_of: Arc<[u32]>,
 }
 
 /// The last [`TriangleSet::topology`] handed out.
@@ -168,8 +170,13 @@ impl TriangleSetBuilder {
         let mut bvh = build_bvh2_from_tris(&self.set.tris, params, &mut Duration::default());
         let order = std::mem::take(&mut bvh.primitive_indices);
         bvh.primitive_indices = (0..order.len() as u32).collect();
+        let mut slot_of = vec![0u32; order.len()];
+        for (slot, &i) in order.iter().enumerate() {
+            slot_of[i as usize] = slot as u32;
+        }
         let mut set = self.set.permuted(order, bvh);
         set.topology = TOPOLOGIES.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
+        set.slot_of = slot_of.into();
         set
     }
 
@@ -186,62 +193,38 @@ impl TriangleSetBuilder {
         }
         let mut set = self.set.permuted(template.order.clone(), tbvh.clone());
         set.topology = template.topology;
+        set.slot_of = template.slot_of.clone();
         set.refit_boxes();
         set
     }
 }
 
 impl TriangleSet {
-    /// `template` (a set of the same stream, another pose) with its triangles replaced
-    /// by `tris`, given in input order, and its boxes refit. Parts, albedo and
-    /// textures are the template's, copied rather than gathered triangle by triangle:
-    /// the same set as [`TriangleSetBuilder::refit`] over the same triangles gives.
-    /// `None` when `template` has no BVH or another triangle count.
-    pub fn refit_positions(template: &TriangleSet, tris: &[Triangle]) -> Option<TriangleSet> {
-        let bvh = template.bvh.as_ref()?;
-        if template.order.len() != tris.len() {
-            return None;
-        }
-        let mut set = TriangleSet {
-            tris: template.order.iter().map(|&i| tris[i as usize]).collect(),
-            part: template.part.clone(),
-            albedo: template.albedo.clone(),
-            texture: template.texture.clone(),
-            uv: template.uv.clone(),
-            textures: template.textures.clone(),
-            bvh: Some(bvh.clone()),
-            order: template.order.clone(),
-            stream: template.stream,
-            topology: template.topology,
-        };
-        set.refit_boxes();
-        Some(set)
+    /// Whether this set can be the template of a positions-only refit of a triangle
+    /// stream: it comes from `stream` (not 0), has a BVH and `n` triangles.
+    pub fn refit_target(&self, stream: u64, n: usize) -> bool {
+        stream != 0
+            && self.stream == stream
+            && self.bvh.is_some()
+            && self.order.len() == n
+            && self.slot_of.len() == n
     }
 
-    /// [`TriangleSet::refit_positions`] into this set, when it is already a refit of
-    /// `template` (same stream, same BVH build): only the triangles are rewritten and
-    /// the boxes refit, nothing is allocated or copied. `false` (and this set untouched)
-    /// otherwise.
-    pub fn refit_positions_in_place(&mut self, template: &TriangleSet, tris: &[Triangle]) -> bool {
-        let fits = self.stream != 0
-            && self.stream == template.stream
+    /// Whether this set is a refit of `template` (same stream, same BVH build), so that
+    /// writing new positions into it and refitting its boxes gives what a refit of
+    /// `template` would.
+    pub fn refits(&self, template: &TriangleSet) -> bool {
+        self.stream == template.stream
             && self.topology != 0
             && self.topology == template.topology
-            && self.tris.len() == tris.len()
-            && self.order.len() == tris.len()
-            && self.bvh.is_some();
-        if !fits {
-            return false;
-        }
-        for (t, &i) in self.tris.iter_mut().zip(&self.order) {
-            *t = tris[i as usize];
-        }
-        self.refit_boxes();
-        true
+            && self.tris.len() == template.tris.len()
+            && self.bvh.as_ref().map(|b| b.nodes.len())
+                == template.bvh.as_ref().map(|b| b.nodes.len())
     }
 
-    /// Every leaf box from its triangles, then every inner box from its children.
-    fn refit_boxes(&mut self) {
+    /// Every leaf box from its triangles, then every inner box from its children (after
+    /// the triangles were rewritten in place).
+    pub fn refit_boxes(&mut self) {
         let Some(bvh) = self.bvh.as_mut() else {
             return;
         };
@@ -285,6 +268,7 @@ impl TriangleSet {
             order,
             stream: self.stream,
             topology: self.topology,
+            slot_of: self.slot_of,
         }
     }
 }
@@ -302,6 +286,7 @@ impl TriangleSet {
         self.order.clone_from(&other.order);
         self.stream = other.stream;
         self.topology = other.topology;
+        self.slot_of = other.slot_of.clone();
         match (&mut self.bvh, &other.bvh) {
             (Some(mine), Some(theirs))
                 if mine.primitive_indices.len() == theirs.primitive_indices.len() =>

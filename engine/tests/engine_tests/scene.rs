@@ -88,3 +88,73 @@ fn a_scene_holds_at_most_two_million_triangles_over_all_its_assets() {
         "BVH depth {depth} over 260 000 coincident triangles"
     );
 }
+
+#[test]
+fn positions_only_refits_equal_the_pushed_refit() {
+    use viswarp_engine::scene::CharacterBvh;
+    let (_, scenes) = AssetLibrary::with_builtins().unwrap();
+    let scene = scenes.iter().find(|s| s.id == "pillar").unwrap();
+    let clip = &scene.clips[0];
+    let at = |t: f32| {
+        let mut locals = scene.rest_pose();
+        clip.sample(t, &mut locals);
+        locals
+    };
+    let (a, b) = (at(0.2), at(0.7));
+    let rest = scene.rest_character();
+    // The slow path: a template of an unknown stream makes posing push every triangle
+    // with its part, albedo and texture, then refit.
+    let mut unknown = rest.clone();
+    unknown.stream = 0;
+    let pushed = scene
+        .pose_character(&b[..], CharacterBvh::Refit(&unknown))
+        .0
+        .set;
+    // Positions only, into a copy of the template; and into an earlier pose's set.
+    let fresh = scene
+        .pose_character(&b[..], CharacterBvh::Refit(rest))
+        .0
+        .set;
+    let earlier = scene
+        .pose_character(&a[..], CharacterBvh::Refit(rest))
+        .0
+        .set;
+    let recycled = scene
+        .pose_character_reusing(&b[..], CharacterBvh::Refit(rest), Some(earlier))
+        .0
+        .set;
+    let boxes = |s: &viswarp_engine::trace::TriangleSet| -> Vec<[f32; 6]> {
+        s.bvh
+            .as_ref()
+            .unwrap()
+            .nodes
+            .iter()
+            .map(|n| {
+                let b = n.aabb();
+                [b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z]
+            })
+            .collect()
+    };
+    for set in [&fresh, &recycled] {
+        assert_eq!(set.tris.len(), pushed.tris.len());
+        assert!(set
+            .tris
+            .iter()
+            .zip(&pushed.tris)
+            .all(|(x, y)| x.v0 == y.v0 && x.v1 == y.v1 && x.v2 == y.v2));
+        assert_eq!(set.part, pushed.part);
+        assert_eq!(set.albedo, pushed.albedo);
+        assert_eq!(set.order, pushed.order);
+        assert_eq!(boxes(set), boxes(&pushed));
+    }
+    // The two poses differ, so the recycled set really was rewritten.
+    let at_a = scene
+        .pose_character(&a[..], CharacterBvh::Refit(rest))
+        .0
+        .set;
+    assert!(at_a
+        .tris
+        .iter()
+        .zip(&recycled.tris)
+        .any(|(x, y)| x.v0 != y.v0));
+}
