@@ -34,22 +34,7 @@ fn glb_with_triangles(n: usize) -> Vec<u8> {
             {"bufferView": 1, "componentType": 5125, "count": 3 * n, "type": "SCALAR"}
         ]
     });
-    let mut j = serde_json::to_vec(&json).unwrap();
-    while !j.len().is_multiple_of(4) {
-        j.push(b' ');
-    }
-    let total = 12 + 8 + j.len() + 8 + bin.len();
-    let mut out = Vec::with_capacity(total);
-    out.extend_from_slice(b"glTF");
-    out.extend_from_slice(&2u32.to_le_bytes());
-    out.extend_from_slice(&(total as u32).to_le_bytes());
-    out.extend_from_slice(&(j.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"JSON");
-    out.extend_from_slice(&j);
-    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
-    out.extend_from_slice(b"BIN\0");
-    out.extend_from_slice(&bin);
-    out
+    viswarp_assets::glb::write_glb(&serde_json::to_vec(&json).unwrap(), &bin)
 }
 
 const N: usize = 130_000;

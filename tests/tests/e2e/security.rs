@@ -372,6 +372,16 @@ fn tls_and_mutual_tls() {
 
 /// A scratch directory removed on drop.
 struct TempDir(std::path::PathBuf);
+
+impl TempDir {
+    /// `<tmp>/<prefix>-<16 random hex digits>` (not created).
+    fn new(prefix: &str) -> TempDir {
+        let mut b = [0u8; 8];
+        getrandom::fill(&mut b).unwrap();
+        let name: String = b.iter().map(|x| format!("{x:02x}")).collect();
+        TempDir(std::env::temp_dir().join(format!("{prefix}-{name}")))
+    }
+}
 impl Drop for TempDir {
     fn drop(&mut self) {
         let _ = std::fs::remove_dir_all(&self.0);
@@ -380,12 +390,7 @@ impl Drop for TempDir {
 
 #[test]
 fn acknowledged_assets_and_scenes_survive_kill_9() {
-    let dir = {
-        let mut b = [0u8; 8];
-        getrandom::fill(&mut b).unwrap();
-        let name: String = b.iter().map(|x| format!("{x:02x}")).collect();
-        TempDir(std::env::temp_dir().join(format!("viswarp-data-{name}")))
-    };
+    let dir = TempDir::new("viswarp-data");
     let data = dir.0.to_str().unwrap().to_owned();
     let tokens = token_file();
     let path = tokens.0.to_str().unwrap().to_owned();
@@ -551,12 +556,7 @@ fn requests_over_the_cost_caps_are_refused_naming_the_cap() {
 
 #[test]
 fn evicted_assets_are_reloaded_from_the_store_once() {
-    let dir = {
-        let mut b = [0u8; 8];
-        getrandom::fill(&mut b).unwrap();
-        let name: String = b.iter().map(|x| format!("{x:02x}")).collect();
-        TempDir(std::env::temp_dir().join(format!("viswarp-cache-{name}")))
-    };
+    let dir = TempDir::new("viswarp-cache");
     let data = dir.0.to_str().unwrap().to_owned();
     // A cache of 0 bytes keeps no parsed asset that nothing else holds.
     let args = [
