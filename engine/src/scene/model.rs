@@ -308,13 +308,14 @@ impl Scene {
         pose::pose_character(&self.character_parts_for_posing(), pose.into(), bvh, None)
     }
 
-    /// [`Scene::pose_character`], refitting into `recycle` (an earlier pose's set over
-    /// the same template) instead of allocating and copying a new set.
+    /// [`Scene::pose_character`] into `recycle`, an earlier pose of this scene over the
+    /// same template: only the vertices and triangles whose joints moved are rewritten,
+    /// and nothing is allocated or copied. The result equals a fresh pose bit for bit.
     pub fn pose_character_reusing<'p>(
         &self,
         pose: impl Into<PoseRef<'p>>,
         bvh: CharacterBvh<'_>,
-        recycle: Option<TriangleSet>,
+        recycle: Option<PosedCharacter>,
     ) -> (PosedCharacter, PoseTimes) {
         pose::pose_character(
             &self.character_parts_for_posing(),

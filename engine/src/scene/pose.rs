@@ -7,7 +7,7 @@
 //! world vertices, the triangle set) and [`PoseTimes`].
 use super::character::{CharacterMesh, CharacterModel, MeshBind};
 use super::static_model::{push_triangles, triangle_over, StaticModel};
-use crate::rig::{local_to_model, skin_positions_of, PoseRef};
+use crate::rig::{local_to_model, skin_positions_of, skin_vertex_of, PoseRef};
 use crate::trace::{PartId, TriangleSet, TriangleSetBuilder};
 use glam::{Mat4, Vec3};
 use obvhs::BvhBuildParams;
@@ -117,7 +117,7 @@ pub(super) fn pose_character(
     parts: &CharacterParts<'_>,
     pose: PoseRef<'_>,
     bvh: CharacterBvh<'_>,
-    recycle: Option<TriangleSet>,
+    recycle: Option<PosedCharacter>,
 ) -> (PosedCharacter, PoseTimes) {
     let t0 = Instant::now();
     let skel = &parts.character.skeleton;
@@ -138,10 +138,21 @@ pub(super) fn pose_character(
         CharacterBvh::Refit(t) if t.refit_target(parts.stream, parts.triangle_count()) => Some(t),
         _ => None,
     };
-    let mut dest: Option<TriangleSet> = template.map(|t| match recycle {
-        Some(old) if old.refits(t) => old,
-        _ => t.clone(),
+    // An earlier pose over the same template is rewritten where this pose differs from
+    // it: vertices only where an influencing joint's matrix changed, triangles only over
+    // a rewritten vertex (the rest are bit-identical to what re-posing would give).
+    let old = recycle.filter(|o| {
+        template.is_some_and(|t| o.set.refits(t))
+            && o.model.len() == model.len()
+            && o.vertices.len() == parts.character.meshes.len()
     });
+    let (mut dest, changed, mut old_vertices) = match old {
+        Some(o) => {
+            let changed: Vec<bool> = model.iter().zip(&o.model).map(|(a, b)| a != b).collect();
+            (Some(o.set), Some(changed), o.vertices)
+        }
+        None => (template.map(|t| t.clone()), None, Vec::new()),
+    };
     let slot_of: &[u32] = template.map_or(&[], |t| &t.slot_of);
     let mut out = TriangleSetBuilder::default();
     if dest.is_none() {
@@ -150,13 +161,50 @@ pub(super) fn pose_character(
     let mut vertices = Vec::with_capacity(parts.character.meshes.len());
     let mut morphed = Vec::new();
     let mut k = 0;
+    let mut rewritten = Vec::new();
     for (mi, mesh) in parts.character.meshes.iter().enumerate() {
-        let mut world = vec![Vec3::ZERO; mesh.vertex_count()];
         let moved = mesh
             .morph
             .as_ref()
             .and_then(|m| m.apply(mesh.base_positions(), pose.morph));
         let bind = moved.as_deref().unwrap_or(mesh.base_positions());
+        // Morphed meshes are posed whole: their bind positions change with the weights.
+        let partial = changed.as_ref().filter(|_| mesh.morph.is_none());
+        let first = k;
+        let mut world = match old_vertices.get_mut(mi) {
+            Some(v) if partial.is_some() && v.len() == mesh.vertex_count() => std::mem::take(v),
+            _ => vec![Vec3::ZERO; mesh.vertex_count()],
+        };
+        if let (Some(ch), Some(d)) = (partial, dest.as_mut()) {
+            rewritten.clear();
+            rewritten.resize(mesh.vertex_count(), false);
+            match &mesh.bind {
+                MeshBind::Skinned(s) => {
+                    for (v, (js, ws)) in s.joints.iter().zip(&s.weights).enumerate() {
+                        if (0..4).any(|i| ws[i] != 0.0 && ch[js[i] as usize]) {
+                            world[v] = skin_vertex_of(s, bind[v], &skin, v);
+                            rewritten[v] = true;
+                        }
+                    }
+                }
+                MeshBind::Rigid { joint, .. } => {
+                    if ch[*joint] {
+                        for (o, p) in world.iter_mut().zip(bind) {
+                            *o = model[*joint].transform_point3(*p);
+                        }
+                        rewritten.fill(true);
+                    }
+                }
+            }
+            for (t, tri) in mesh.triangles.iter().enumerate() {
+                if tri.iter().any(|&v| rewritten[v as usize]) {
+                    d.tris[slot_of[first + t] as usize] = triangle_over(&world, tri);
+                }
+            }
+            k += mesh.triangles.len();
+            vertices.push(world);
+            continue;
+        }
         match &mesh.bind {
             MeshBind::Skinned(s) => skin_positions_of(s, bind, &skin, &mut world),
             MeshBind::Rigid { joint, .. } => {
@@ -168,7 +216,6 @@ pub(super) fn pose_character(
         if let Some(m) = moved {
             morphed.push((mi, m));
         }
-        let first = k;
         if let Some(d) = dest.as_mut() {
             for (t, tri) in mesh.triangles.iter().enumerate() {
                 d.tris[slot_of[first + t] as usize] = triangle_over(&world, tri);
@@ -188,6 +235,10 @@ pub(super) fn pose_character(
     }
     for (prop, &pid) in parts.props.iter().zip(parts.prop_part) {
         let xf = prop.transform(&model);
+        if changed.as_ref().is_some_and(|ch| !ch[prop.joint]) {
+            k += prop.model.triangles.len();
+            continue;
+        }
         if let Some(d) = dest.as_mut() {
             for t in 0..prop.model.triangles.len() {
                 d.tris[slot_of[k + t] as usize] = prop.model.triangle(xf, t);

@@ -96,18 +96,15 @@ fn positions_only_refits_equal_the_pushed_refit() {
         .0
         .set;
     // Positions only, into a copy of the template; and into an earlier pose's set.
-    let fresh = scene
-        .pose_character(&b[..], CharacterBvh::Refit(rest))
-        .0
-        .set;
-    let earlier = scene
-        .pose_character(&a[..], CharacterBvh::Refit(rest))
-        .0
-        .set;
-    let recycled = scene
+    let fresh_pose = scene.pose_character(&b[..], CharacterBvh::Refit(rest)).0;
+    let earlier = scene.pose_character(&a[..], CharacterBvh::Refit(rest)).0;
+    let recycled_pose = scene
         .pose_character_reusing(&b[..], CharacterBvh::Refit(rest), Some(earlier))
-        .0
-        .set;
+        .0;
+    // Only the vertices of joints the clip moved between the two times were re-skinned;
+    // every vertex equals a fresh pose's bit for bit.
+    assert_eq!(recycled_pose.vertices, fresh_pose.vertices);
+    let (fresh, recycled) = (fresh_pose.set, recycled_pose.set);
     let boxes = |s: &viswarp_engine::trace::TriangleSet| -> Vec<[f32; 6]> {
         s.bvh
             .as_ref()

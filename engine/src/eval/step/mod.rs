@@ -232,8 +232,9 @@ impl StepEvaluator {
             locals: &theta,
             morph: req.morph,
         };
-        // The last reference's set is refit in place when it shares the template.
-        let recycle = self.reference.posed.take().map(|p| p.set);
+        // The last reference's pose is rewritten where θ differs from it, when it shares
+        // the template.
+        let recycle = self.reference.posed.take();
         let (mut posed, mut pose_times) = scene.pose_character_reusing(pose, bvh, recycle);
         let loose = self
             .template
