@@ -162,6 +162,8 @@ pub(super) fn pose_character(
     let mut morphed = Vec::new();
     let mut k = 0;
     let mut rewritten = Vec::new();
+    // BVH slots rewritten by a partial re-pose (only their leaves are refit).
+    let mut slots: Vec<u32> = Vec::new();
     for (mi, mesh) in parts.character.meshes.iter().enumerate() {
         let moved = mesh
             .morph
@@ -198,7 +200,9 @@ pub(super) fn pose_character(
             }
             for (t, tri) in mesh.triangles.iter().enumerate() {
                 if tri.iter().any(|&v| rewritten[v as usize]) {
-                    d.tris[slot_of[first + t] as usize] = triangle_over(&world, tri);
+                    let slot = slot_of[first + t];
+                    d.tris[slot as usize] = triangle_over(&world, tri);
+                    slots.push(slot);
                 }
             }
             k += mesh.triangles.len();
@@ -242,6 +246,7 @@ pub(super) fn pose_character(
         if let Some(d) = dest.as_mut() {
             for t in 0..prop.model.triangles.len() {
                 d.tris[slot_of[k + t] as usize] = prop.model.triangle(xf, t);
+                slots.push(slot_of[k + t]);
             }
         } else {
             prop.model.push_into(xf, pid, &mut out);
@@ -252,7 +257,14 @@ pub(super) fn pose_character(
     let t2 = Instant::now();
     let mut set = match (dest, bvh) {
         (Some(mut d), _) => {
-            d.refit_boxes();
+            // Every mesh posed whole wrote every slot; a partial re-pose wrote `slots`.
+            let whole =
+                changed.is_none() || parts.character.meshes.iter().any(|m| m.morph.is_some());
+            if whole {
+                d.refit_boxes();
+            } else {
+                d.refit_slots(&slots, &mut Vec::new());
+            }
             d
         }
         (None, CharacterBvh::Build(params)) => out.build_with(params),

@@ -92,6 +92,55 @@ pub struct TriangleSet {
     pub topology: u64,
     /// The inverse of `order`: input triangle `i` sits in BVH slot `slot_of[i]`.
     pub slot_of: Arc<[u32]>,
+    /// The order a refit of this topology updates nodes in (shared by its refits).
+    pub refit_plan: Arc<RefitPlan>,
+}
+
+/// A BVH topology's refit order, computed once per build: obvhs's own `refit_all`
+/// walks the tree into a fresh list on every call once reinsertion has reordered it.
+#[derive(Debug, Default)]
+pub struct RefitPlan {
+    leaves: Vec<u32>,
+    /// Inner nodes, children before parents.
+    inner: Vec<u32>,
+    /// The leaf holding each BVH slot.
+    leaf_of_slot: Vec<u32>,
+}
+
+impl RefitPlan {
+    fn of(bvh: &Bvh2, slots: usize) -> RefitPlan {
+        let mut plan = RefitPlan {
+            leaf_of_slot: vec![0; slots],
+            ..RefitPlan::default()
+        };
+        if bvh.nodes.is_empty() {
+            return plan;
+        }
+        let mut stack = vec![0u32];
+        let mut preorder = Vec::with_capacity(bvh.nodes.len());
+        while let Some(i) = stack.pop() {
+            let node = &bvh.nodes[i as usize];
+            if node.is_leaf() {
+                plan.leaves.push(i);
+                for s in node.first_index..node.first_index + node.prim_count {
+                    if let Some(l) = plan.leaf_of_slot.get_mut(s as usize) {
+                        *l = i;
+                    }
+                }
+            } else {
+                preorder.push(i);
+                stack.push(node.first_index);
+                stack.push(node.first_index + 1);
+            }
+        }
+        preorder.reverse();
+        plan.inner = preorder;
+        plan
+    }
+
+    fn fits(&self, bvh: &Bvh2, slots: usize) -> bool {
+        self.leaf_of_slot.len() == slots && self.leaves.len() + self.inner.len() == bvh.nodes.len()
+    }
 }
 
 /// The last [`TriangleSet::topology`] handed out.
@@ -174,9 +223,11 @@ impl TriangleSetBuilder {
         for (slot, &i) in order.iter().enumerate() {
             slot_of[i as usize] = slot as u32;
         }
+        let plan = RefitPlan::of(&bvh, order.len());
         let mut set = self.set.permuted(order, bvh);
         set.topology = TOPOLOGIES.fetch_add(1, std::sync::atomic::Ordering::Relaxed) + 1;
         set.slot_of = slot_of.into();
+        set.refit_plan = Arc::new(plan);
         set
     }
 
@@ -194,6 +245,7 @@ impl TriangleSetBuilder {
         let mut set = self.set.permuted(template.order.clone(), tbvh.clone());
         set.topology = template.topology;
         set.slot_of = template.slot_of.clone();
+        set.refit_plan = template.refit_plan.clone();
         set.refit_boxes();
         set
     }
@@ -229,6 +281,16 @@ impl TriangleSet {
             return;
         };
         let tris = &self.tris;
+        let plan = &self.refit_plan;
+        if plan.fits(bvh, tris.len()) {
+            for &l in &plan.leaves {
+                set_leaf_box(bvh, tris, l);
+            }
+            for &i in &plan.inner {
+                set_inner_box(bvh, i);
+            }
+            return;
+        }
         bvh.nodes.par_chunks_mut(1024).for_each(|nodes| {
             for node in nodes.iter_mut().filter(|n| n.is_leaf()) {
                 let (a, n) = (node.first_index as usize, node.prim_count as usize);
@@ -240,6 +302,56 @@ impl TriangleSet {
         });
         bvh.refit_all();
     }
+}
+
+impl TriangleSet {
+    /// [`TriangleSet::refit_boxes`] after only the triangles in `slots` were rewritten:
+    /// their leaves and the nodes above them are updated, the rest kept (the same boxes
+    /// as a full refit). `dirty` is scratch space (one flag per node).
+    pub fn refit_slots(&mut self, slots: &[u32], dirty: &mut Vec<bool>) {
+        let fits = self
+            .bvh
+            .as_ref()
+            .is_some_and(|b| self.refit_plan.fits(b, self.tris.len()));
+        if !fits {
+            return self.refit_boxes();
+        }
+        let bvh = self.bvh.as_mut().expect("checked");
+        let plan = &self.refit_plan;
+        dirty.clear();
+        dirty.resize(bvh.nodes.len(), false);
+        for &s in slots {
+            let l = plan.leaf_of_slot[s as usize];
+            if !dirty[l as usize] {
+                dirty[l as usize] = true;
+                set_leaf_box(bvh, &self.tris, l);
+            }
+        }
+        for &i in &plan.inner {
+            let c = bvh.nodes[i as usize].first_index as usize;
+            if dirty[c] || dirty[c + 1] {
+                set_inner_box(bvh, i);
+                dirty[i as usize] = true;
+            }
+        }
+    }
+}
+
+#[inline]
+fn set_leaf_box(bvh: &mut Bvh2, tris: &[Triangle], l: u32) {
+    let node = &bvh.nodes[l as usize];
+    let (a, n) = (node.first_index as usize, node.prim_count as usize);
+    let b = tris[a + 1..a + n]
+        .iter()
+        .fold(tris[a].aabb(), |b, t| b.union(&t.aabb()));
+    bvh.nodes[l as usize].set_aabb(b);
+}
+
+#[inline]
+fn set_inner_box(bvh: &mut Bvh2, i: u32) {
+    let c = bvh.nodes[i as usize].first_index as usize;
+    let b = bvh.nodes[c].aabb().union(bvh.nodes[c + 1].aabb());
+    bvh.nodes[i as usize].set_aabb(b);
 }
 
 impl TriangleSet {
@@ -269,6 +381,7 @@ impl TriangleSet {
             stream: self.stream,
             topology: self.topology,
             slot_of: self.slot_of,
+            refit_plan: self.refit_plan,
         }
     }
 }
@@ -287,6 +400,7 @@ impl TriangleSet {
         self.stream = other.stream;
         self.topology = other.topology;
         self.slot_of = other.slot_of.clone();
+        self.refit_plan = other.refit_plan.clone();
         match (&mut self.bvh, &other.bvh) {
             (Some(mine), Some(theirs))
                 if mine.primitive_indices.len() == theirs.primitive_indices.len() =>
