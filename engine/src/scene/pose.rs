@@ -151,7 +151,7 @@ pub(super) fn pose_character(
             let changed: Vec<bool> = model.iter().zip(&o.model).map(|(a, b)| a != b).collect();
             (Some(o.set), Some(changed), o.vertices)
         }
-        None => (template.map(|t| t.clone()), None, Vec::new()),
+        None => (template.cloned(), None, Vec::new()),
     };
     let slot_of: &[u32] = template.map_or(&[], |t| &t.slot_of);
     let mut out = TriangleSetBuilder::default();
