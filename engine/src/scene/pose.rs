@@ -75,6 +75,10 @@ pub struct PosedCharacter {
     pub morphed: Vec<(usize, Vec<Vec3>)>,
     pub vertices: Vec<Vec<Vec3>>,
     pub set: TriangleSet,
+    /// When this pose was written over an earlier one of the same template: the BVH
+    /// slots it rewrote (every other triangle, and every vertex outside them, is the
+    /// earlier pose's). `None`: posed whole.
+    pub rewritten: Option<Vec<u32>>,
 }
 
 impl PosedCharacter {
@@ -255,11 +259,10 @@ pub(super) fn pose_character(
     }
     let skin_ms = ms(t1);
     let t2 = Instant::now();
+    // Every mesh posed whole wrote every slot; a partial re-pose wrote `slots`.
+    let whole = changed.is_none() || parts.character.meshes.iter().any(|m| m.morph.is_some());
     let mut set = match (dest, bvh) {
         (Some(mut d), _) => {
-            // Every mesh posed whole wrote every slot; a partial re-pose wrote `slots`.
-            let whole =
-                changed.is_none() || parts.character.meshes.iter().any(|m| m.morph.is_some());
             if whole {
                 d.refit_boxes();
             } else {
@@ -278,6 +281,7 @@ pub(super) fn pose_character(
             morphed,
             vertices,
             set,
+            rewritten: (!whole).then_some(slots),
         },
         PoseTimes {
             fk_ms,

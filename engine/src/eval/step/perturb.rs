@@ -47,6 +47,7 @@ impl Scratch {
         if self.generation == generation {
             return;
         }
+        let previous = self.generation;
         self.generation = generation;
         let posed = reference.posed.as_ref().expect("reference built");
         self.omega.clear();
@@ -60,7 +61,23 @@ impl Scratch {
         for (dst, src) in self.vertices.iter_mut().zip(&posed.vertices) {
             dst.clone_from(src);
         }
-        if self.template_generation == reference.template_generation {
+        // Synced with the previous reference, which this one was written over: only the
+        // slots the re-pose rewrote (and the boxes) differ.
+        let incremental = previous != 0
+            && previous + 1 == generation
+            && self.template_generation == reference.template_generation
+            && self.set.tris.len() == posed.set.tris.len()
+            && self.set.bvh.as_ref().map(|b| b.nodes.len())
+                == posed.set.bvh.as_ref().map(|b| b.nodes.len());
+        let rewritten = posed.rewritten.as_ref().filter(|_| incremental);
+        if let (Some(slots), Some(mine), Some(theirs)) =
+            (rewritten, self.set.bvh.as_mut(), posed.set.bvh.as_ref())
+        {
+            for &slot in slots {
+                self.set.tris[slot as usize] = posed.set.tris[slot as usize];
+            }
+            mine.nodes.copy_from_slice(&theirs.nodes);
+        } else if self.template_generation == reference.template_generation {
             self.set.copy_geometry_from(&posed.set);
         } else {
             self.set.copy_from(&posed.set);
