@@ -221,6 +221,23 @@ impl WarpSession {
             .any(|t| t.query.kind == FeatureKind::MotionCoverage)
     }
 
+    /// Keeps the returned pose's perceived mask for the next frame's motion coverage,
+    /// when a target needs it; the evaluations that took (0 or 1).
+    fn keep_motion_mask(
+        &mut self,
+        scene: &Scene,
+        pose: PoseRef<'_>,
+        camera: &Camera,
+        queries: &[FeatureQuery],
+    ) -> u32 {
+        if !self.needs_motion_mask() {
+            return 0;
+        }
+        let e = evaluate(scene, pose, camera, queries, None);
+        self.previous = Some(e.samples.perceived_parts());
+        1
+    }
+
     /// The token the next frames check: a cancelled one ends them with
     /// [`EngineError::Cancelled`] (ω and the session stay as they were before the frame).
     pub fn set_cancel(&mut self, cancel: Cancel) {
@@ -407,18 +424,8 @@ impl WarpSession {
         let (s, perceived_pixels, s_star, diagnostics) = last.expect("at least one iteration");
         let mut warped = m.to_vec();
         apply_units(m, &self.config.units, &self.omega, &mut warped);
-        // The final warped mask, for the next frame's motion coverage.
-        if self.needs_motion_mask() {
-            let e = evaluate(
-                scene,
-                animation.with_locals(&warped),
-                camera,
-                &queries,
-                None,
-            );
-            times.evaluations += 1;
-            self.previous = Some(e.samples.perceived_parts());
-        }
+        times.evaluations +=
+            self.keep_motion_mask(scene, animation.with_locals(&warped), camera, &queries);
         times.total_ms = t0.elapsed().as_secs_f64() * 1e3;
         Ok(FrameResult {
             delta_omega: self.omega.iter().zip(&start).map(|(a, b)| a - b).collect(),

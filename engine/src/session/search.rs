@@ -440,17 +440,8 @@ impl WarpSession {
         let (s_star, diagnostics) = last.expect("at least one iteration");
         let mut warped = m.to_vec();
         apply_units(m, &units, &self.omega, &mut warped);
-        if self.needs_motion_mask() {
-            let e = evaluate(
-                scene,
-                animation.with_locals(&warped),
-                camera,
-                &queries,
-                None,
-            );
-            tally.times.evaluations += 1;
-            self.previous = Some(e.samples.perceived_parts());
-        }
+        tally.times.evaluations +=
+            self.keep_motion_mask(scene, animation.with_locals(&warped), camera, &queries);
         tally.times.total_ms = t0.elapsed().as_secs_f64() * 1e3;
         let report = self.config.report_unwarped || targets.iter().any(Target::needs_unwarped);
         Ok(FrameResult {

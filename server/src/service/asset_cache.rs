@@ -34,17 +34,14 @@ pub struct AssetCache {
     budget: u64,
     inner: Mutex<Inner>,
     evictions: AtomicU64,
-    reloads: AtomicU64,
 }
 
 /// What the cache holds now, and what it has done.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct CacheFigures {
-    pub budget_bytes: u64,
     pub bytes: u64,
     pub entries: usize,
     pub evictions: u64,
-    pub reloads: u64,
 }
 
 impl AssetCache {
@@ -53,7 +50,6 @@ impl AssetCache {
             budget,
             inner: Mutex::new(Inner::default()),
             evictions: AtomicU64::new(0),
-            reloads: AtomicU64::new(0),
         }
     }
 
@@ -119,20 +115,12 @@ impl AssetCache {
         }
     }
 
-    /// Counts one asset parsed again from the data directory.
-    pub fn count_reload(&self) {
-        self.reloads.fetch_add(1, Ordering::Relaxed);
-        super::metrics::record_asset_reload();
-    }
-
     pub fn figures(&self) -> CacheFigures {
         let g = self.inner();
         CacheFigures {
-            budget_bytes: self.budget,
             bytes: g.bytes,
             entries: g.entries.len(),
             evictions: self.evictions.load(Ordering::Relaxed),
-            reloads: self.reloads.load(Ordering::Relaxed),
         }
     }
 }

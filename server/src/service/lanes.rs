@@ -18,7 +18,6 @@ pub const FAST_LANE_COST: u64 = 1 << 18;
 
 /// One lane: its permits and its threads.
 pub struct Lane {
-    pub name: &'static str,
     permits: FairPermits,
     pools: Vec<Pool>,
 }
@@ -66,7 +65,6 @@ impl Lane {
             (0..cores).map(|k| pool(name, k, 1)).collect()
         };
         Lane {
-            name,
             permits: FairPermits::new(permits),
             pools,
         }

@@ -141,7 +141,7 @@ fn lock<T>(l: &Mutex<T>) -> MutexGuard<'_, T> {
 /// One of a tenant's uploaded assets: what listings show, always in memory, and the
 /// parsed record, which the [`AssetCache`] may evict and [`State::asset`] reloads.
 struct AssetEntry {
-    id: String,
+    /// Its id is `info.id`.
     info: pb::AssetInfo,
     meta: AssetMeta,
     /// The parsed record while anyone holds it (the cache, a scene, a running request).
@@ -163,7 +163,7 @@ struct TenantData {
 
 impl TenantData {
     fn asset(&self, id: &str) -> Option<&AssetEntry> {
-        self.assets.iter().find(|a| a.id == id)
+        self.assets.iter().find(|a| a.info.id == id)
     }
 
     fn stored_bytes(&self) -> u64 {
@@ -297,11 +297,11 @@ impl State {
             return Ok(r);
         }
         let record = Arc::new(self.reload(tenant, &meta)?);
-        self.cache.count_reload();
+        super::metrics::record_asset_reload();
         let mut map = write(&self.tenants);
         let e = map
             .get_mut(tenant)
-            .and_then(|t| t.assets.iter_mut().find(|a| a.id == id))
+            .and_then(|t| t.assets.iter_mut().find(|a| a.info.id == id))
             .ok_or_else(missing)?;
         // Two requests may reload at once: the first one kept wins, so a scene never
         // holds a second copy.
@@ -482,7 +482,6 @@ impl State {
             Ok(Some(existing)) => Ok((existing, true)),
             Ok(None) => {
                 t.assets.push(AssetEntry {
-                    id: record.id.clone(),
                     info: info.clone(),
                     meta,
                     live: Arc::downgrade(&record),
@@ -537,7 +536,7 @@ impl State {
         if let Some(store) = &self.store {
             store.remove_asset(tenant, &sha).map_err(unstored)?;
         }
-        t.assets.retain(|a| a.id != id);
+        t.assets.retain(|a| a.info.id != id);
         drop(map);
         self.cache.remove(tenant, id);
         Ok(())

@@ -496,14 +496,16 @@ fn requests_over_the_cost_caps_are_refused_naming_the_cap() {
             }),
             ..Default::default()
         };
+        // The largest raster a camera may have.
+        let raster_1024 = viswarp_client::camera_look_at(
+            super::CAM_POS,
+            super::CAM_TARGET,
+            super::FOV,
+            1024,
+            1024,
+        );
         let frame = pb::WarpFrame {
-            camera: Some(viswarp_client::camera_look_at(
-                super::CAM_POS,
-                super::CAM_TARGET,
-                super::FOV,
-                1024,
-                1024,
-            )),
+            camera: Some(raster_1024),
             ..Default::default()
         };
         let e = client
@@ -526,13 +528,7 @@ fn requests_over_the_cost_caps_are_refused_naming_the_cap() {
                 clip: "wave_right".into(),
                 frame_rate_hz: 240.0,
                 camera_source: Some(pb::warp_clip_request::CameraSource::FixedCamera(
-                    viswarp_client::camera_look_at(
-                        super::CAM_POS,
-                        super::CAM_TARGET,
-                        super::FOV,
-                        1024,
-                        1024,
-                    ),
+                    raster_1024,
                 )),
                 ..Default::default()
             })
