@@ -13,6 +13,8 @@
 //! Criterion then times the fast path at W = 22, V = 4.
 //!
 //! `VISWARP_BENCH_QUICK=1` runs fewer repetitions (for a smoke run).
+//! `VISWARP_CONTROL_STEP_PROFILE=128` runs only 20 frames of W = 22, V = 4 at 128² (for
+//! `perf` or callgrind).
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use glam::Vec3;
 use rayon::prelude::*;
@@ -221,6 +223,18 @@ fn table(
     }
 }
 
+/// The frames a profiler looks at (`VISWARP_CONTROL_STEP_PROFILE=<side>`: nothing else
+/// runs; callgrind's `--toggle-collect` can name this function).
+#[inline(never)]
+fn profile_frames(s: &mut WarpSession, scene: &Scene, m: &[Transform], cam: &Camera) -> usize {
+    let n = 20;
+    for _ in 0..n {
+        s.reset();
+        std::hint::black_box(s.frame(scene, m, cam).unwrap());
+    }
+    n
+}
+
 fn control_step(c: &mut Criterion) {
     let quick = std::env::var_os("VISWARP_BENCH_QUICK").is_some();
     let (_lib, scenes) = AssetLibrary::with_builtins().unwrap();
@@ -236,6 +250,20 @@ fn control_step(c: &mut Criterion) {
         }
     }
     println!("{} worker threads", rayon::current_num_threads());
+    if let Some(side) = std::env::var("VISWARP_CONTROL_STEP_PROFILE")
+        .ok()
+        .and_then(|v| v.parse::<u32>().ok())
+    {
+        let mut s = session(scene, 22, 4, false);
+        let cam = camera(side);
+        let t = Instant::now();
+        let n = profile_frames(&mut s, scene, &m, &cam);
+        println!(
+            "profile: {n} frames of W = 22, V = 4 at {side}²: {:.2} ms per frame",
+            t.elapsed().as_secs_f64() * 1e3 / n as f64
+        );
+        return;
+    }
     table(
         "pillar, two lights (ambient 0.15, τ = 0: every lit decision is settled without shadow rays)",
         scene,

@@ -10,6 +10,7 @@ mod camera_track;
 mod pixel;
 mod raster;
 mod shading;
+mod subset;
 mod texture;
 mod triangles;
 
@@ -23,6 +24,7 @@ pub use raster::{
 pub use shading::{
     lit_with_bounds, shadow_segments_meet, Light, LightKind, LitDecision, Perception,
 };
+pub use subset::NodeSet;
 pub use texture::AlbedoTexture;
 pub use triangles::{
     PartId, PartMask, RefitPlan, RefitScratch, TriangleSet, TriangleSetBuilder, PART_BACKGROUND,

@@ -9,7 +9,7 @@
 //! [`PixelHit`].
 use super::shading::{lit_with_bounds, shade};
 use super::shading::{Light, Perception};
-use super::{PartId, TriangleSet, PART_BACKGROUND};
+use super::{NodeSet, PartId, TriangleSet, PART_BACKGROUND};
 use glam::Vec3A;
 
 /// No hit: `(t = ∞, no triangle)`.
@@ -101,15 +101,6 @@ impl PixelTracer<'_> {
         shading: Shading,
     ) -> PixelHit {
         let character = self.character;
-        let lighting = self.perception.lighting_enabled;
-        let mut r = PixelHit {
-            env,
-            hit: NO_HIT,
-            part: PART_BACKGROUND,
-            lit: false,
-            luminance: 0.0,
-            shadow_rays: 0,
-        };
         let hit = if candidate.0 < env.0 {
             Some(
                 character
@@ -118,6 +109,48 @@ impl PixelTracer<'_> {
             )
         } else {
             character.closest_hit(self.origin, dir, env.0)
+        };
+        self.decide(dir, env, hit, shading)
+    }
+
+    /// [`PixelTracer::trace`] of a ray whose closest character hit is known to be
+    /// `candidate` or one on a triangle of the leaves `moved` marks (the rest of the
+    /// character cannot be nearer): only those leaves are searched.
+    #[inline]
+    pub fn trace_moved(
+        &self,
+        dir: Vec3A,
+        env: (f32, u32),
+        candidate: (f32, u32),
+        moved: &NodeSet,
+        shading: Shading,
+    ) -> PixelHit {
+        let tmax = candidate.0.min(env.0);
+        let hit = self
+            .character
+            .closest_hit_marked(moved, self.origin, dir, tmax)
+            .or((candidate.0 < env.0).then_some((candidate.0, candidate.1 as usize)));
+        self.decide(dir, env, hit, shading)
+    }
+
+    /// The pixel along `dir` with environment hit `env` and character hit `hit`.
+    #[inline]
+    fn decide(
+        &self,
+        dir: Vec3A,
+        env: (f32, u32),
+        hit: Option<(f32, usize)>,
+        shading: Shading,
+    ) -> PixelHit {
+        let character = self.character;
+        let lighting = self.perception.lighting_enabled;
+        let mut r = PixelHit {
+            env,
+            hit: NO_HIT,
+            part: PART_BACKGROUND,
+            lit: false,
+            luminance: 0.0,
+            shadow_rays: 0,
         };
         let (set, t, k) = match hit {
             Some((t, k)) => {

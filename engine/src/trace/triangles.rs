@@ -712,57 +712,6 @@ impl TriangleSet {
         out
     }
 
-    /// [`TriangleSet::hits_any_in`] that skips subtrees holding no part of `mask`
-    /// (`node_parts` from [`TriangleSet::node_parts`] of this topology). Node and
-    /// triangle tests are obvhs's own, so the answer is the same.
-    #[inline]
-    pub fn hits_any_in_pruned(
-        &self,
-        node_parts: &[PartMask],
-        origin: Vec3A,
-        dir: Vec3A,
-        mask: &PartMask,
-    ) -> bool {
-        let Some(bvh) = self.bvh.as_ref() else {
-            return false;
-        };
-        if bvh.nodes.is_empty() || node_parts.len() != bvh.nodes.len() {
-            return self.hits_any_in(origin, dir, mask);
-        }
-        let ray = Ray::new(origin, dir, 0.0, f32::INFINITY);
-        let mut stack = [0u32; 128];
-        let mut top = 1usize;
-        while top > 0 {
-            top -= 1;
-            let i = stack[top] as usize;
-            if !node_parts[i].intersects(mask) {
-                continue;
-            }
-            let node = &bvh.nodes[i];
-            // Culled exactly when obvhs culls (`t < tmax` fails, NaN included).
-            let t = node.aabb().intersect_ray(&ray);
-            if t.partial_cmp(&ray.tmax) != Some(std::cmp::Ordering::Less) {
-                continue;
-            }
-            if node.is_leaf() {
-                let (a, n) = (node.first_index as usize, node.prim_count as usize);
-                for k in a..a + n {
-                    if mask.contains(self.part[k]) && self.tris[k].intersect(&ray) < ray.tmax {
-                        return true;
-                    }
-                }
-            } else if top + 2 <= stack.len() {
-                stack[top] = node.first_index;
-                stack[top + 1] = node.first_index + 1;
-                top += 2;
-            } else {
-                // Deeper than the fixed stack: finish with the unpruned traversal.
-                return self.hits_any_in(origin, dir, mask);
-            }
-        }
-        false
-    }
-
     /// Half the summed surface area of the BVH's node boxes: how loose a refit BVH has
     /// become relative to a fresh build (traversal cost grows with it).
     /// The box around every triangle (min, max corners); `None` for an empty set.

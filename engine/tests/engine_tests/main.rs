@@ -17,6 +17,7 @@ mod roles;
 mod scenarios;
 mod scene;
 mod step;
+mod subset;
 mod units;
 
 /// A third-party asset of `../shared/data` by its path there, checked by SHA-256: a

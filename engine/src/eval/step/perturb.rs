@@ -9,7 +9,7 @@ use super::{inflated, Ctx, StepRequest};
 use crate::features::{feature_for, FeatureInput};
 use crate::ms;
 use crate::rig::{apply_units, local_to_model, skin_vertex_of, Transform};
-use crate::scene::{triangle_over, MeshBind};
+use crate::scene::{triangle_over, MeshBind, PosedCharacter};
 use crate::trace::{
     shadow_segments_meet, PixelTracer, PixelWindow, SampleBuffer, Shading, TraceStats, TriangleSet,
     NO_HIT,
@@ -206,17 +206,51 @@ pub(super) fn displace(
     req: &StepRequest,
     mv: &Move,
     out: &mut [f64],
-    mut pixels: Option<&mut [u64]>,
+    pixels: Option<&mut [u64]>,
 ) -> (StageTimes, TraceStats, u64) {
-    let scene = req.scene;
-    let camera = req.camera;
     let fp = mv.fp;
     let posed = reference.posed.as_ref().expect("reference built");
     let mut times = StageTimes::default();
-    let mut stats = TraceStats::default();
     let t0 = Instant::now();
+    pose_joints(req, fp, s);
+    let t1 = Instant::now();
+    times.pose_ms = ms(t0);
 
-    // Pose: the units' joints and everything after them in the skeleton's order.
+    save_footprint(fp, s);
+    skin_vertices(req, posed, fp, s);
+    let after = rewrite_triangles(req, reference, fp, s);
+    let t2 = Instant::now();
+    times.skin_ms = ms(t1);
+
+    // Refit the moved leaves and the inner nodes above them.
+    s.set.refit_nodes(&fp.leaves, &fp.inner);
+    let t3 = Instant::now();
+    times.bvh_ms = ms(t2);
+
+    let (rect, stats, retraced) = retrace(reference, s, req, mv, after);
+    let t4 = Instant::now();
+    times.trace_ms = ms(t3);
+
+    // Features over the pixels that can be perceived.
+    features(
+        reference,
+        s,
+        req,
+        reference.feature_window.union(rect),
+        out,
+        pixels,
+    );
+    times.features_ms = ms(t4);
+
+    restore(reference, posed, fp, s);
+    times.total_ms = ms(t0);
+    (times, stats, retraced)
+}
+
+/// Poses the units' joints and everything after them in the skeleton's order.
+#[inline(never)]
+fn pose_joints(req: &StepRequest, fp: &Footprint, s: &mut Scratch) {
+    let scene = req.scene;
     apply_units(req.animation, req.units, &s.omega, &mut s.locals);
     let skel = &scene.character.skeleton;
     if fp.from < skel.len() {
@@ -228,30 +262,35 @@ pub(super) fn displace(
     for &p in &fp.props {
         s.prop_xf[p as usize] = scene.props[p as usize].transform(&s.model);
     }
-    let t1 = Instant::now();
-    times.pose_ms = ms(t0);
+}
 
-    // Keep what the move overwrites (unless a move of the same footprint kept it).
-    if !(s.saved_valid && s.saved_joints == fp.joints) {
-        s.saved_vertices.clear();
-        for (mi, list) in fp.vertices.iter().enumerate() {
-            let v = &s.vertices[mi];
-            s.saved_vertices.extend(list.iter().map(|&i| v[i as usize]));
-        }
-        s.saved_tris.clear();
-        s.saved_tris.extend(
-            fp.triangles
-                .iter()
-                .map(|&(slot, _)| s.set.tris[slot as usize]),
-        );
-        s.set.save_nodes(&fp.leaves, &fp.inner, &mut s.saved_nodes);
-        s.saved_joints.clone_from(&fp.joints);
-        s.saved_valid = true;
+/// Keeps what the move overwrites (unless a move of the same footprint kept it).
+#[inline(never)]
+fn save_footprint(fp: &Footprint, s: &mut Scratch) {
+    if s.saved_valid && s.saved_joints == fp.joints {
+        return;
     }
-    // Skin the moved vertices (from the reference's morphed positions), rewrite the
-    // moved triangles.
+    s.saved_vertices.clear();
     for (mi, list) in fp.vertices.iter().enumerate() {
-        let mesh = &scene.character.meshes[mi];
+        let v = &s.vertices[mi];
+        s.saved_vertices.extend(list.iter().map(|&i| v[i as usize]));
+    }
+    s.saved_tris.clear();
+    s.saved_tris.extend(
+        fp.triangles
+            .iter()
+            .map(|&(slot, _)| s.set.tris[slot as usize]),
+    );
+    s.set.save_nodes(&fp.leaves, &fp.inner, &mut s.saved_nodes);
+    s.saved_joints.clone_from(&fp.joints);
+    s.saved_valid = true;
+}
+
+/// Skins the moved vertices from the reference's morphed positions.
+#[inline(never)]
+fn skin_vertices(req: &StepRequest, posed: &PosedCharacter, fp: &Footprint, s: &mut Scratch) {
+    for (mi, list) in fp.vertices.iter().enumerate() {
+        let mesh = &req.scene.character.meshes[mi];
         let bind = posed.bind_positions(mi, mesh);
         let dst = &mut s.vertices[mi];
         match &mesh.bind {
@@ -268,6 +307,18 @@ pub(super) fn displace(
             }
         }
     }
+}
+
+/// Rewrites the moved triangles over the skinned vertices; returns their bounds, and
+/// fills `s.after_masked` (per visibility mask, the bounds of its moved triangles).
+#[inline(never)]
+fn rewrite_triangles(
+    req: &StepRequest,
+    reference: &Reference,
+    fp: &Footprint,
+    s: &mut Scratch,
+) -> Aabb {
+    let scene = req.scene;
     let mut after = Aabb::INVALID;
     s.after_masked.clear();
     s.after_masked
@@ -294,15 +345,24 @@ pub(super) fn displace(
     for a in s.after_masked.iter_mut() {
         *a = inflated(*a);
     }
-    let t2 = Instant::now();
-    times.skin_ms = ms(t1);
+    after
+}
 
-    // Refit the moved leaves and the inner nodes above them.
-    s.set.refit_nodes(&fp.leaves, &fp.inner);
-    let t3 = Instant::now();
-    times.bvh_ms = ms(t2);
-
-    // Re-trace what the move can change.
+/// Re-traces what the move can change: returns the pixel rectangle it can reach, the
+/// rays cast and the pixels re-traced. Changed pixels are listed in `s.patched` and
+/// `s.iso_patched`.
+#[inline(never)]
+fn retrace(
+    reference: &Reference,
+    s: &mut Scratch,
+    req: &StepRequest,
+    mv: &Move,
+    after: Aabb,
+) -> (PixelWindow, TraceStats, u64) {
+    let scene = req.scene;
+    let camera = req.camera;
+    let fp = mv.fp;
+    let mut stats = TraceStats::default();
     let ctx = Ctx {
         scene,
         origin: Vec3A::from(camera.position),
@@ -366,7 +426,14 @@ pub(super) fn displace(
                         NO_HIT
                     }
                 };
-                let px = tracer.trace(dir, env, candidate, Shading::Decide);
+                // Unmoved triangles keep their hits, none nearer than the reference's
+                // (or than none, outside its window): unless that hit moved, only the
+                // moved leaves can hold a nearer one.
+                let px = if hit_moved {
+                    tracer.trace(dir, env, candidate, Shading::Decide)
+                } else {
+                    tracer.trace_moved(dir, env, candidate, &fp.nodes, Shading::Decide)
+                };
                 retraced += 1;
                 stats.primary_rays += 1 + !in_reference as u64;
                 stats.shadow_rays += px.shadow_rays as u64;
@@ -384,9 +451,19 @@ pub(super) fn displace(
                 {
                     continue;
                 }
-                let now = s
-                    .set
-                    .hits_any_in_pruned(&reference.node_parts, ctx.origin, dir, mask);
+                // A ray that met no triangle of the mask still misses the unmoved ones.
+                let now = if s.unoccluded[m][idx] {
+                    s.set
+                        .hits_any_in_pruned(&reference.node_parts, ctx.origin, dir, mask)
+                } else {
+                    s.set.hits_any_in_marked(
+                        &fp.nodes,
+                        &reference.node_parts,
+                        ctx.origin,
+                        dir,
+                        mask,
+                    )
+                };
                 stats.primary_rays += 1;
                 if now != s.unoccluded[m][idx] {
                     s.unoccluded[m][idx] = now;
@@ -417,11 +494,19 @@ pub(super) fn displace(
             s.patched.push(idx);
         }
     }
-    let t4 = Instant::now();
-    times.trace_ms = ms(t3);
+    (rect, stats, retraced)
+}
 
-    // Features over the pixels that can be perceived.
-    let window = reference.feature_window.union(rect);
+/// Each query's value over `window` into `out`, and its perceived pixels into `pixels`.
+#[inline(never)]
+fn features(
+    reference: &Reference,
+    s: &Scratch,
+    req: &StepRequest,
+    window: PixelWindow,
+    out: &mut [f64],
+    mut pixels: Option<&mut [u64]>,
+) {
     for (i, (o, q)) in out.iter_mut().zip(req.queries).enumerate() {
         let unoccluded = reference
             .unoccluded
@@ -442,9 +527,11 @@ pub(super) fn displace(
             px[i] = f.perceived_pixels;
         }
     }
-    times.features_ms = ms(t4);
+}
 
-    // Restore the scratch to the reference.
+/// Restores the scratch to the reference.
+#[inline(never)]
+fn restore(reference: &Reference, posed: &PosedCharacter, fp: &Footprint, s: &mut Scratch) {
     for &idx in &s.patched {
         s.samples.part[idx as usize] = reference.samples.part[idx as usize];
         s.samples.lit[idx as usize] = reference.samples.lit[idx as usize];
@@ -466,9 +553,7 @@ pub(super) fn displace(
     for &j in &fp.joints {
         s.skin[j] = posed.skin[j];
     }
-    if fp.from < skel.len() {
+    if fp.from < s.model.len() {
         s.model[fp.from..].copy_from_slice(&posed.model[fp.from..]);
     }
-    times.total_ms = ms(t0);
-    (times, stats, retraced)
 }

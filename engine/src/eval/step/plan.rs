@@ -2,7 +2,7 @@
 //! vertices, triangles (as BVH slots), BVH nodes — bound to the template BVH.
 use crate::rig::WarpUnit;
 use crate::scene::{MeshBind, Scene};
-use crate::trace::{PartId, RefitPlan, TriangleSet};
+use crate::trace::{NodeSet, PartId, RefitPlan, TriangleSet};
 use std::sync::Arc;
 
 /// Where a character triangle's corners come from.
@@ -34,6 +34,9 @@ pub(super) struct Footprint {
     pub(super) leaves: Vec<u32>,
     /// Inner nodes above `leaves`, children before parents.
     pub(super) inner: Vec<u32>,
+    /// `leaves` and `inner` as a set: the subtrees a ray must search for the moved
+    /// triangles.
+    pub(super) nodes: NodeSet,
 }
 
 impl Footprint {
@@ -51,6 +54,7 @@ impl Footprint {
         self.moved.clone_from(&other.moved);
         self.leaves.clone_from(&other.leaves);
         self.inner.clone_from(&other.inner);
+        self.nodes.copy_from(&other.nodes);
     }
 
     #[inline]
@@ -229,11 +233,14 @@ impl StepPlan {
                     }
                 }
             }
+            fp.nodes.reset(parents.len());
             for &l in &fp.leaves {
                 is_leaf[l as usize] = false;
+                fp.nodes.insert(l);
             }
             for &i in &fp.inner {
                 is_inner[i as usize] = false;
+                fp.nodes.insert(i);
             }
             fp.inner
                 .sort_by_key(|&i| std::cmp::Reverse(depth[i as usize]));
@@ -284,6 +291,7 @@ impl StepPlan {
         out.inner.clear();
         out.moved.clear();
         out.moved.resize(self.slots.div_ceil(64), 0);
+        out.nodes.reset(self.topology.parent().len());
         for &k in ks {
             let fp = &self.footprints[k];
             out.from = out.from.min(fp.from);
@@ -297,6 +305,7 @@ impl StepPlan {
             }
             out.leaves.extend_from_slice(&fp.leaves);
             out.inner.extend_from_slice(&fp.inner);
+            out.nodes.union_with(&fp.nodes);
         }
         let sort_dedup = |v: &mut Vec<u32>| {
             v.sort_unstable();

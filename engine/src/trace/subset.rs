@@ -1,0 +1,257 @@
+//! Ray queries over part of a [`TriangleSet`]'s BVH: the subtrees of the nodes a
+//! [`NodeSet`] marks.
+//!
+//! The step evaluator marks the leaves a move rewrites and every node above them. A
+//! triangle the move left in place keeps its intersection with every ray, so a ray whose
+//! closest hit did not move needs only the moved leaves searched in front of that hit
+//! (docs/design.md §5, item 11). The kernels here visit nothing else.
+//!
+//! Enters: a triangle set with its BVH, a node set closed under ancestors (a marked
+//! node's parent is marked), a ray. Leaves: the closest hit, or whether there is any,
+//! among the triangles of the marked leaves. Box and triangle tests are obvhs's own, in
+//! obvhs's near-child-first order, so a hit found here is the hit
+//! [`TriangleSet::closest_hit`] finds when the unmarked triangles cannot be nearer.
+use super::{PartMask, TriangleSet};
+use glam::Vec3A;
+use obvhs::{bvh2::node::Bvh2Node, ray::Ray};
+
+/// A set of BVH node indices (a bitset), reused between moves.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct NodeSet(Vec<u64>);
+
+impl NodeSet {
+    /// Empties the set and makes room for node indices below `nodes`.
+    pub fn reset(&mut self, nodes: usize) {
+        self.0.clear();
+        self.0.resize(nodes.div_ceil(64), 0);
+    }
+
+    /// Adds node `i` (within the size given to [`NodeSet::reset`]).
+    #[inline]
+    pub fn insert(&mut self, i: u32) {
+        self.0[i as usize >> 6] |= 1 << (i & 63);
+    }
+
+    #[inline]
+    pub fn contains(&self, i: usize) -> bool {
+        self.0.get(i >> 6).is_some_and(|w| w & (1 << (i & 63)) != 0)
+    }
+
+    /// Makes this set equal to `other`, reusing its buffer.
+    pub fn copy_from(&mut self, other: &NodeSet) {
+        self.0.clone_from(&other.0);
+    }
+
+    /// Adds every node of `other`.
+    pub fn union_with(&mut self, other: &NodeSet) {
+        if self.0.len() < other.0.len() {
+            self.0.resize(other.0.len(), 0);
+        }
+        for (w, o) in self.0.iter_mut().zip(&other.0) {
+            *w |= o;
+        }
+    }
+}
+
+/// Runs `f` over a traversal stack of at least `len` entries: on the machine stack
+/// (a short one where it will do, as zeroing it is part of every query) unless the
+/// BVH is deeper than any sane build.
+#[inline(always)]
+fn with_stack<R>(len: usize, f: impl FnOnce(&mut [u32]) -> R) -> R {
+    if len <= 48 {
+        f(&mut [0u32; 48])
+    } else if len <= 256 {
+        f(&mut [0u32; 256])
+    } else {
+        f(&mut vec![0u32; len])
+    }
+}
+
+impl TriangleSet {
+    /// Closest hit with `t` in `[0, tmax)` among the triangles of the leaves `marked`
+    /// holds: `(t, triangle index)`.
+    #[inline]
+    pub fn closest_hit_marked(
+        &self,
+        marked: &NodeSet,
+        origin: Vec3A,
+        dir: Vec3A,
+        tmax: f32,
+    ) -> Option<(f32, usize)> {
+        let bvh = self.bvh.as_ref()?;
+        let ray = Ray::new(origin, dir, 0.0, tmax);
+        with_stack(bvh.max_depth + 1, |stack| {
+            self.closest_marked_with(stack, &bvh.nodes, marked, ray)
+        })
+    }
+
+    fn closest_marked_with(
+        &self,
+        stack: &mut [u32],
+        nodes: &[Bvh2Node],
+        marked: &NodeSet,
+        mut ray: Ray,
+    ) -> Option<(f32, usize)> {
+        let mut best = None;
+        let mut leaf = |node: &Bvh2Node, ray: &mut Ray| {
+            for k in node.first_index..node.first_index + node.prim_count {
+                let t = self.tris[k as usize].intersect(ray);
+                if t < ray.tmax {
+                    ray.tmax = t;
+                    best = Some((t, k as usize));
+                }
+            }
+        };
+        let root = nodes.first()?;
+        if !marked.contains(0) || root.aabb().intersect_ray(&ray) >= ray.tmax {
+            return None;
+        }
+        if root.is_leaf() {
+            leaf(root, &mut ray);
+            return best;
+        }
+        let box_t = |i: usize, ray: &Ray| {
+            if marked.contains(i) {
+                nodes[i].aabb().intersect_ray(ray)
+            } else {
+                f32::INFINITY
+            }
+        };
+        let mut top = 0usize;
+        let mut pair = root.first_index as usize;
+        loop {
+            let (mut near, mut far) = (pair, pair + 1);
+            let (mut near_t, mut far_t) = (box_t(near, &ray), box_t(far, &ray));
+            if near_t > far_t {
+                std::mem::swap(&mut near_t, &mut far_t);
+                std::mem::swap(&mut near, &mut far);
+            }
+            let go_near = near_t < ray.tmax && {
+                if nodes[near].is_leaf() {
+                    leaf(&nodes[near], &mut ray);
+                    false
+                } else {
+                    true
+                }
+            };
+            // `ray.tmax` may have shrunk in the near leaf, as in obvhs.
+            let go_far = far_t < ray.tmax && {
+                if nodes[far].is_leaf() {
+                    leaf(&nodes[far], &mut ray);
+                    false
+                } else {
+                    true
+                }
+            };
+            pair = match (go_near, go_far) {
+                (true, true) => {
+                    stack[top] = nodes[far].first_index;
+                    top += 1;
+                    nodes[near].first_index as usize
+                }
+                (true, false) => nodes[near].first_index as usize,
+                (false, true) => nodes[far].first_index as usize,
+                (false, false) => {
+                    if top == 0 {
+                        return best;
+                    }
+                    top -= 1;
+                    stack[top] as usize
+                }
+            };
+        }
+    }
+
+    /// Whether the ray `origin + t·dir`, `t ≥ 0`, meets a triangle whose part is in `mask`
+    /// among the marked leaves, skipping subtrees with no part of `mask` (`node_parts`
+    /// from [`TriangleSet::node_parts`] of this topology).
+    #[inline]
+    pub fn hits_any_in_marked(
+        &self,
+        marked: &NodeSet,
+        node_parts: &[PartMask],
+        origin: Vec3A,
+        dir: Vec3A,
+        mask: &PartMask,
+    ) -> bool {
+        let Some(bvh) = self.bvh.as_ref() else {
+            return false;
+        };
+        let ray = Ray::new(origin, dir, 0.0, f32::INFINITY);
+        // Parts of another topology's nodes (a wrong length) do not prune.
+        let keep =
+            |i: usize| marked.contains(i) && node_parts.get(i).is_none_or(|p| p.intersects(mask));
+        with_stack(2 * bvh.max_depth + 2, |stack| {
+            self.any_hit_where(stack, &ray, mask, keep)
+        })
+    }
+
+    /// [`TriangleSet::hits_any_in`] that skips subtrees holding no part of `mask`
+    /// (`node_parts` from [`TriangleSet::node_parts`] of this topology). Node and
+    /// triangle tests are obvhs's own, so the answer is the same.
+    #[inline]
+    pub fn hits_any_in_pruned(
+        &self,
+        node_parts: &[PartMask],
+        origin: Vec3A,
+        dir: Vec3A,
+        mask: &PartMask,
+    ) -> bool {
+        let Some(bvh) = self.bvh.as_ref() else {
+            return false;
+        };
+        if node_parts.len() != bvh.nodes.len() {
+            return self.hits_any_in(origin, dir, mask);
+        }
+        let ray = Ray::new(origin, dir, 0.0, f32::INFINITY);
+        let keep = |i: usize| node_parts[i].intersects(mask);
+        with_stack(2 * bvh.max_depth + 2, |stack| {
+            self.any_hit_where(stack, &ray, mask, keep)
+        })
+    }
+
+    /// Whether `ray` meets a triangle of `mask` below the nodes `keep` accepts (a node
+    /// `keep` rejects is skipped with its subtree). `stack` holds twice the BVH's depth.
+    fn any_hit_where(
+        &self,
+        stack: &mut [u32],
+        ray: &Ray,
+        mask: &PartMask,
+        keep: impl Fn(usize) -> bool,
+    ) -> bool {
+        let Some(bvh) = self.bvh.as_ref() else {
+            return false;
+        };
+        if bvh.nodes.is_empty() {
+            return false;
+        }
+        stack[0] = 0;
+        let mut top = 1usize;
+        while top > 0 {
+            top -= 1;
+            let i = stack[top] as usize;
+            if !keep(i) {
+                continue;
+            }
+            let node = &bvh.nodes[i];
+            // Culled exactly when obvhs culls (`t < tmax` fails, NaN included).
+            let t = node.aabb().intersect_ray(ray);
+            if t.partial_cmp(&ray.tmax) != Some(std::cmp::Ordering::Less) {
+                continue;
+            }
+            if node.is_leaf() {
+                let (a, n) = (node.first_index as usize, node.prim_count as usize);
+                for k in a..a + n {
+                    if mask.contains(self.part[k]) && self.tris[k].intersect(ray) < ray.tmax {
+                        return true;
+                    }
+                }
+            } else {
+                stack[top] = node.first_index;
+                stack[top + 1] = node.first_index + 1;
+                top += 2;
+            }
+        }
+        false
+    }
+}

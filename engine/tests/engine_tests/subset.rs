@@ -1,0 +1,171 @@
+//! Ray queries over marked BVH subtrees (`trace::subset`) against the full traversal and
+//! against brute force over the marked leaves' triangles.
+use glam::Vec3A;
+use obvhs::triangle::Triangle;
+use viswarp_engine::trace::{NodeSet, PartMask, TriangleSet};
+
+/// Seeded xorshift64*, uniform in [0, 1).
+struct XorShift(u64);
+
+impl XorShift {
+    fn next(&mut self) -> f32 {
+        self.0 ^= self.0 >> 12;
+        self.0 ^= self.0 << 25;
+        self.0 ^= self.0 >> 27;
+        let r = self.0.wrapping_mul(0x2545_F491_4F6C_DD1D);
+        (r >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    fn point(&mut self, lo: f32, hi: f32) -> Vec3A {
+        Vec3A::new(self.next(), self.next(), self.next()) * (hi - lo) + Vec3A::splat(lo)
+    }
+}
+
+/// Small triangles scattered in a 2 m cube, parts 2..6.
+fn soup(rng: &mut XorShift, n: usize) -> TriangleSet {
+    let mut tris = Vec::with_capacity(n);
+    for _ in 0..n {
+        let c = rng.point(-1.0, 1.0);
+        tris.push(Triangle {
+            v0: c + rng.point(-0.08, 0.08),
+            v1: c + rng.point(-0.08, 0.08),
+            v2: c + rng.point(-0.08, 0.08),
+        });
+    }
+    let part = (0..n).map(|i| 2 + (i % 5) as u16).collect();
+    TriangleSet::build(tris, part, vec![0.5; n])
+}
+
+/// The leaves holding a random quarter of the slots, and every node above them.
+fn marks(rng: &mut XorShift, set: &TriangleSet) -> (NodeSet, Vec<bool>) {
+    let plan = set.topology_plan();
+    let nodes = set.bvh.as_ref().unwrap().nodes.len();
+    let mut marked = NodeSet::default();
+    marked.reset(nodes);
+    let mut in_leaf = vec![false; set.len()];
+    let leaf_of = plan.leaf_of_slot();
+    let bvh = set.bvh.as_ref().unwrap();
+    for &leaf in leaf_of {
+        if rng.next() < 0.25 {
+            let mut i = leaf;
+            let leaf = &bvh.nodes[i as usize];
+            for k in leaf.first_index..leaf.first_index + leaf.prim_count {
+                in_leaf[k as usize] = true;
+            }
+            loop {
+                marked.insert(i);
+                if i == 0 {
+                    break;
+                }
+                i = plan.parent()[i as usize];
+            }
+        }
+    }
+    (marked, in_leaf)
+}
+
+/// Closest hit with `t < tmax` over the flagged triangles, by brute force.
+fn brute_closest(set: &TriangleSet, flagged: &[bool], o: Vec3A, d: Vec3A, tmax: f32) -> f32 {
+    let ray = obvhs::ray::Ray::new(o, d, 0.0, tmax);
+    (0..set.len())
+        .filter(|&k| flagged[k])
+        .map(|k| set.tris[k].intersect(&ray))
+        .filter(|&t| t < tmax)
+        .fold(f32::INFINITY, f32::min)
+}
+
+fn rays(rng: &mut XorShift, n: usize) -> Vec<(Vec3A, Vec3A)> {
+    (0..n)
+        .map(|_| {
+            let o = rng.point(-3.0, 3.0);
+            let target = rng.point(-1.0, 1.0);
+            (o, (target - o).normalize())
+        })
+        .collect()
+}
+
+#[test]
+fn marked_closest_hit_is_the_closest_among_the_marked_leaves() {
+    let mut rng = XorShift(0x9E37_79B9_7F4A_7C15);
+    let set = soup(&mut rng, 3000);
+    let (marked, in_leaf) = marks(&mut rng, &set);
+    let (mut hits, mut misses) = (0, 0);
+    for (o, d) in rays(&mut rng, 4000) {
+        for tmax in [f32::INFINITY, 3.0] {
+            let got = set.closest_hit_marked(&marked, o, d, tmax);
+            let want = brute_closest(&set, &in_leaf, o, d, tmax);
+            match got {
+                Some((t, k)) => {
+                    hits += 1;
+                    assert_eq!(t, want, "ray {o} → {d}");
+                    assert!(in_leaf[k], "hit {k} outside the marked leaves");
+                }
+                None => {
+                    misses += 1;
+                    assert_eq!(want, f32::INFINITY, "ray {o} → {d}: missed a hit");
+                }
+            }
+        }
+    }
+    assert!(hits > 500 && misses > 500, "{hits} hits, {misses} misses");
+}
+
+#[test]
+fn every_node_marked_is_the_full_traversal() {
+    let mut rng = XorShift(0xD1B5_4A32_D192_ED03);
+    let set = soup(&mut rng, 2000);
+    let mut all = NodeSet::default();
+    let nodes = set.bvh.as_ref().unwrap().nodes.len();
+    all.reset(nodes);
+    for i in 0..nodes as u32 {
+        all.insert(i);
+    }
+    let mut hits = 0;
+    for (o, d) in rays(&mut rng, 4000) {
+        let full = set.closest_hit(o, d, f32::INFINITY);
+        assert_eq!(set.closest_hit_marked(&all, o, d, f32::INFINITY), full);
+        hits += full.is_some() as usize;
+        // Cut short in front of the full hit: nothing.
+        if let Some((t, _)) = full {
+            assert_eq!(set.closest_hit_marked(&all, o, d, t), None);
+        }
+    }
+    assert!(hits > 1000, "{hits} hits");
+    // Nothing marked: nothing hit, where the full traversal hits.
+    let mut none = NodeSet::default();
+    none.reset(nodes);
+    for (o, d) in rays(&mut rng, 200) {
+        assert_eq!(set.closest_hit_marked(&none, o, d, f32::INFINITY), None);
+    }
+}
+
+#[test]
+fn marked_any_hit_in_a_mask_matches_brute_force() {
+    let mut rng = XorShift(0x2545_F491_4F6C_DD1D);
+    let set = soup(&mut rng, 3000);
+    let (marked, in_leaf) = marks(&mut rng, &set);
+    let node_parts = set.node_parts();
+    let mask: PartMask = [3u16, 5].into_iter().collect();
+    let flagged: Vec<bool> = (0..set.len())
+        .map(|k| in_leaf[k] && mask.contains(set.part[k]))
+        .collect();
+    let (mut yes, mut no) = (0, 0);
+    for (o, d) in rays(&mut rng, 4000) {
+        let want = brute_closest(&set, &flagged, o, d, f32::INFINITY).is_finite();
+        let got = set.hits_any_in_marked(&marked, &node_parts, o, d, &mask);
+        assert_eq!(got, want, "ray {o} → {d}");
+        // Without the parts (another topology's), only the marks prune.
+        assert_eq!(set.hits_any_in_marked(&marked, &[], o, d, &mask), want);
+        // The pruned unmarked query is the plain one.
+        assert_eq!(
+            set.hits_any_in_pruned(&node_parts, o, d, &mask),
+            set.hits_any_in(o, d, &mask)
+        );
+        if want {
+            yes += 1;
+        } else {
+            no += 1;
+        }
+    }
+    assert!(yes > 300 && no > 300, "{yes} hits, {no} misses");
+}
