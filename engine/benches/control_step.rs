@@ -14,7 +14,7 @@
 //!
 //! `VISWARP_BENCH_QUICK=1` runs fewer repetitions (for a smoke run).
 //! `VISWARP_CONTROL_STEP_PROFILE=128` runs only 20 frames of W = 22, V = 4 at 128² (for
-//! `perf` or callgrind).
+//! `perf` or callgrind); `=128-shadowed` the same with τ = 0.12.
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use glam::Vec3;
 use rayon::prelude::*;
@@ -250,16 +250,30 @@ fn control_step(c: &mut Criterion) {
         }
     }
     println!("{} worker threads", rayon::current_num_threads());
-    if let Some(side) = std::env::var("VISWARP_CONTROL_STEP_PROFILE")
-        .ok()
-        .and_then(|v| v.parse::<u32>().ok())
-    {
+    let shadowed = scene
+        .with_changes(&SceneChanges {
+            perception: Some(Perception {
+                lighting_enabled: true,
+                ambient: 0.05,
+                tau: 0.12,
+            }),
+            ..SceneChanges::default()
+        })
+        .unwrap();
+    if let Ok(profile) = std::env::var("VISWARP_CONTROL_STEP_PROFILE") {
+        let (side, scene, which) = match profile.strip_suffix("-shadowed") {
+            Some(side) => (side, &shadowed, "τ = 0.12"),
+            None => (profile.as_str(), scene, "τ = 0"),
+        };
+        let side: u32 = side
+            .parse()
+            .expect("VISWARP_CONTROL_STEP_PROFILE=<side>[-shadowed]");
         let mut s = session(scene, 22, 4, false);
         let cam = camera(side);
         let t = Instant::now();
         let n = profile_frames(&mut s, scene, &m, &cam);
         println!(
-            "profile: {n} frames of W = 22, V = 4 at {side}²: {:.2} ms per frame",
+            "profile: {n} frames of W = 22, V = 4 at {side}², {which}: {:.2} ms per frame",
             t.elapsed().as_secs_f64() * 1e3 / n as f64
         );
         return;
@@ -271,16 +285,6 @@ fn control_step(c: &mut Criterion) {
         &configs,
         quick,
     );
-    let shadowed = scene
-        .with_changes(&SceneChanges {
-            perception: Some(Perception {
-                lighting_enabled: true,
-                ambient: 0.05,
-                tau: 0.12,
-            }),
-            ..SceneChanges::default()
-        })
-        .unwrap();
     table(
         "pillar, two lights, ambient 0.05, τ = 0.12 (shadow rays decide)",
         &shadowed,

@@ -22,7 +22,8 @@ pub use raster::{
     TraceStats,
 };
 pub use shading::{
-    lit_with_bounds, shadow_segments_meet, Light, LightKind, LitDecision, Perception,
+    for_each_shadow_segment, lit_with_bounds, shadow_segment_meets, shadow_segments_meet, Light,
+    LightKind, LitDecision, Perception,
 };
 pub use subset::NodeSet;
 pub use texture::AlbedoTexture;

@@ -65,7 +65,7 @@ impl PixelTracer<'_> {
             character.albedo_at(k, p),
             p,
             n,
-            |o, l, tmax| env.occluded(o, l, tmax) || character.occluded(o, l, tmax),
+            |_, o, l, tmax| env.occluded(o, l, tmax) || character.occluded(o, l, tmax),
         );
         (d.lit, d.shadow_rays)
     }
@@ -110,7 +110,7 @@ impl PixelTracer<'_> {
         } else {
             character.closest_hit(self.origin, dir, env.0)
         };
-        self.decide(dir, env, hit, shading)
+        self.pixel_of(dir, env, hit, shading)
     }
 
     /// [`PixelTracer::trace`] of a ray whose closest character hit is known to be
@@ -130,12 +130,13 @@ impl PixelTracer<'_> {
             .character
             .closest_hit_marked(moved, self.origin, dir, tmax)
             .or((candidate.0 < env.0).then_some((candidate.0, candidate.1 as usize)));
-        self.decide(dir, env, hit, shading)
+        self.pixel_of(dir, env, hit, shading)
     }
 
-    /// The pixel along `dir` with environment hit `env` and character hit `hit`.
+    /// The pixel along `dir` with environment hit `env` and character hit `hit` (the
+    /// closest, `(t, triangle)`, or `None` for none in front of `env`).
     #[inline]
-    fn decide(
+    pub fn pixel_of(
         &self,
         dir: Vec3A,
         env: (f32, u32),

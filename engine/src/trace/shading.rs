@@ -135,6 +135,25 @@ pub(super) fn shade(
     (sum, rays)
 }
 
+/// Calls `f(i, origin, l, tmax)` with the shadow segment of every shadow-casting light
+/// `lights[i]` that adds light at `p` (camera-facing normal `n`): the segments
+/// [`lit_with_bounds`] would test there.
+pub fn for_each_shadow_segment(
+    lights: &[Light],
+    p: Vec3A,
+    n: Vec3A,
+    mut f: impl FnMut(usize, Vec3A, Vec3A, f32),
+) {
+    let origin = shadow_origin(p, n);
+    for (i, light) in lights.iter().enumerate() {
+        if light.casts_shadows {
+            if let Some((l, tmax, _)) = light_term(light, p, n) {
+                f(i, origin, l, tmax);
+            }
+        }
+    }
+}
+
 /// Whether a shadow segment from `p` (camera-facing normal `n`) toward a
 /// shadow-casting light meets one of `boxes`.
 pub fn shadow_segments_meet(
@@ -148,11 +167,17 @@ pub fn shadow_segments_meet(
         let Some((l, tmax, _)) = light_term(light, p, n) else {
             return false;
         };
-        let ray = obvhs::ray::Ray::new(origin, l, 0.0, tmax);
-        boxes.iter().any(|b| {
-            let t = b.intersect_ray(&ray);
-            t.is_finite() && t <= tmax * (1.0 + 1e-4) + 1e-4
-        })
+        shadow_segment_meets(&obvhs::ray::Ray::new(origin, l, 0.0, tmax), boxes)
+    })
+}
+
+/// Whether the shadow segment `ray` (one [`for_each_shadow_segment`] gives, kept)
+/// meets one of `boxes`: the test of [`shadow_segments_meet`].
+#[inline]
+pub fn shadow_segment_meets(ray: &obvhs::ray::Ray, boxes: &[obvhs::aabb::Aabb]) -> bool {
+    boxes.iter().any(|b| {
+        let t = b.intersect_ray(ray);
+        t.is_finite() && t <= ray.tmax * (1.0 + 1e-4) + 1e-4
     })
 }
 
@@ -170,7 +195,7 @@ pub struct LitDecision {
 /// exceeds τ (later terms only add) or even every remaining light unshadowed cannot
 /// (floating-point addition of non-negative terms is monotone, so both bounds are
 /// exact, not approximations). Shadow rays run only for lights still undecided, and
-/// `occluded(origin, l, tmax)` answers them.
+/// `occluded(i, origin, l, tmax)` answers them for light `lights[i]`.
 #[inline]
 pub fn lit_with_bounds(
     lights: &[Light],
@@ -179,7 +204,7 @@ pub fn lit_with_bounds(
     albedo: f32,
     p: Vec3A,
     n: Vec3A,
-    mut occluded: impl FnMut(Vec3A, Vec3A, f32) -> bool,
+    mut occluded: impl FnMut(usize, Vec3A, Vec3A, f32) -> bool,
 ) -> LitDecision {
     let mut sum = ambient;
     let mut rays = 0;
@@ -208,7 +233,7 @@ pub fn lit_with_bounds(
                 };
             }
             rays += 1;
-            if occluded(origin, l, tmax) {
+            if occluded(i, origin, l, tmax) {
                 continue;
             }
         }

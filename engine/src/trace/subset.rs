@@ -58,8 +58,12 @@ impl NodeSet {
 /// BVH is deeper than any sane build.
 #[inline(always)]
 fn with_stack<R>(len: usize, f: impl FnOnce(&mut [u32]) -> R) -> R {
-    if len <= 48 {
-        f(&mut [0u32; 48])
+    if len <= 32 {
+        f(&mut [0u32; 32])
+    } else if len <= 64 {
+        f(&mut [0u32; 64])
+    } else if len <= 128 {
+        f(&mut [0u32; 128])
     } else if len <= 256 {
         f(&mut [0u32; 256])
     } else {
@@ -182,7 +186,7 @@ impl TriangleSet {
         let keep =
             |i: usize| marked.contains(i) && node_parts.get(i).is_none_or(|p| p.intersects(mask));
         with_stack(2 * bvh.max_depth + 2, |stack| {
-            self.any_hit_where(stack, &ray, mask, keep)
+            self.any_hit_where(stack, &ray, keep, |k| mask.contains(self.part[k]))
         })
     }
 
@@ -206,18 +210,32 @@ impl TriangleSet {
         let ray = Ray::new(origin, dir, 0.0, f32::INFINITY);
         let keep = |i: usize| node_parts[i].intersects(mask);
         with_stack(2 * bvh.max_depth + 2, |stack| {
-            self.any_hit_where(stack, &ray, mask, keep)
+            self.any_hit_where(stack, &ray, keep, |k| mask.contains(self.part[k]))
         })
     }
 
-    /// Whether `ray` meets a triangle of `mask` below the nodes `keep` accepts (a node
-    /// `keep` rejects is skipped with its subtree). `stack` holds twice the BVH's depth.
+    /// Whether a triangle of the marked leaves meets the segment `origin + t·dir`,
+    /// `t ∈ [0, tmax)` (a shadow segment: [`TriangleSet::occluded`] over those leaves).
+    #[inline]
+    pub fn occluded_marked(&self, marked: &NodeSet, origin: Vec3A, dir: Vec3A, tmax: f32) -> bool {
+        let Some(bvh) = self.bvh.as_ref() else {
+            return false;
+        };
+        let ray = Ray::new(origin, dir, 0.0, tmax);
+        with_stack(2 * bvh.max_depth + 2, |stack| {
+            self.any_hit_where(stack, &ray, |i| marked.contains(i), |_| true)
+        })
+    }
+
+    /// Whether `ray` meets a triangle `tri_ok` accepts below the nodes `keep` accepts (a
+    /// node `keep` rejects is skipped with its subtree). `stack` holds twice the BVH's
+    /// depth.
     fn any_hit_where(
         &self,
         stack: &mut [u32],
         ray: &Ray,
-        mask: &PartMask,
         keep: impl Fn(usize) -> bool,
+        tri_ok: impl Fn(usize) -> bool,
     ) -> bool {
         let Some(bvh) = self.bvh.as_ref() else {
             return false;
@@ -242,7 +260,7 @@ impl TriangleSet {
             if node.is_leaf() {
                 let (a, n) = (node.first_index as usize, node.prim_count as usize);
                 for k in a..a + n {
-                    if mask.contains(self.part[k]) && self.tris[k].intersect(ray) < ray.tmax {
+                    if tri_ok(k) && self.tris[k].intersect(ray) < ray.tmax {
                         return true;
                     }
                 }

@@ -11,8 +11,8 @@ use crate::ms;
 use crate::rig::{apply_units, local_to_model, skin_vertex_of, Transform};
 use crate::scene::{triangle_over, MeshBind, PosedCharacter};
 use crate::trace::{
-    shadow_segments_meet, PixelTracer, PixelWindow, SampleBuffer, Shading, TraceStats, TriangleSet,
-    NO_HIT,
+    lit_with_bounds, shadow_segment_meets, PixelTracer, PixelWindow, SampleBuffer, Shading,
+    TraceStats, TriangleSet, NO_HIT,
 };
 use glam::{Mat4, Vec3, Vec3A};
 use obvhs::{aabb::Aabb, bvh2::node::Bvh2Node, ray::Ray, triangle::Triangle};
@@ -430,19 +430,28 @@ fn retrace(
                 // (or than none, outside its window): unless that hit moved, only the
                 // moved leaves can hold a nearer one.
                 let px = if hit_moved {
-                    tracer.trace(dir, env, candidate, Shading::Decide)
+                    Some(tracer.trace(dir, env, candidate, Shading::Decide))
+                } else if in_reference {
+                    // No moved triangle in front: the reference's hit and sample stand,
+                    // but for shadows (re-decided below, as for pixels not re-traced).
+                    let tmax = candidate.0.min(env.0);
+                    s.set
+                        .closest_hit_marked(&fp.nodes, ctx.origin, dir, tmax)
+                        .map(|h| tracer.pixel_of(dir, env, Some(h), Shading::Decide))
                 } else {
-                    tracer.trace_moved(dir, env, candidate, &fp.nodes, Shading::Decide)
+                    Some(tracer.trace_moved(dir, env, candidate, &fp.nodes, Shading::Decide))
                 };
                 retraced += 1;
                 stats.primary_rays += 1 + !in_reference as u64;
-                stats.shadow_rays += px.shadow_rays as u64;
-                if px.part != s.samples.part[idx] || px.lit != s.samples.lit[idx] {
-                    s.samples.part[idx] = px.part;
-                    s.samples.lit[idx] = px.lit;
-                    s.patched.push(idx as u32);
+                if let Some(px) = px {
+                    stats.shadow_rays += px.shadow_rays as u64;
+                    if px.part != s.samples.part[idx] || px.lit != s.samples.lit[idx] {
+                        s.samples.part[idx] = px.part;
+                        s.samples.lit[idx] = px.lit;
+                        s.patched.push(idx as u32);
+                    }
+                    s.stamp[idx] = token;
                 }
-                s.stamp[idx] = token;
             }
             for (m, (mask, _)) in reference.unoccluded.iter().enumerate() {
                 // Only the mask's own moved triangles can change its unoccluded pixels.
@@ -475,8 +484,17 @@ fn retrace(
     // Shadow-dependent pixels that kept their hit: re-decide where a shadow segment
     // meets the moved triangles' bounds, before or after the move.
     let boxes = [before, after_box];
-    for &idx in &reference.shadow_dependent {
+    let perception = &scene.perception;
+    for (d, &idx) in reference.shadow_dependent.iter().enumerate() {
         if s.stamp[idx as usize] == token {
+            continue;
+        }
+        let start = d
+            .checked_sub(1)
+            .map_or(0, |e| reference.shadow_segment_end[e]);
+        let segments =
+            &reference.shadow_segments[start as usize..reference.shadow_segment_end[d] as usize];
+        if !segments.iter().any(|ray| shadow_segment_meets(ray, &boxes)) {
             continue;
         }
         let (t, slot) = reference.hit[idx as usize];
@@ -484,10 +502,35 @@ fn retrace(
         let dir = camera.ray_direction(i, j);
         let p = ctx.origin + dir * t;
         let n = PixelTracer::facing_normal(&s.set, slot as usize, dir);
-        if !shadow_segments_meet(&scene.lights, p, n, &boxes) {
-            continue;
-        }
-        let (lit, rays) = ctx.tracer(&s.set).decide_lit(slot as usize, p, n);
+        let (lit, rays) = match reference.shadow_occlusion.get(d) {
+            // The same point and normal: the environment occludes what it did, the
+            // unmoved triangles too; only the moved ones can newly occlude.
+            Some(&occlusion) => {
+                let mut rays = 0;
+                let set = &s.set;
+                let decision = lit_with_bounds(
+                    &scene.lights,
+                    perception.ambient,
+                    perception.tau,
+                    set.albedo_at(slot as usize, p),
+                    p,
+                    n,
+                    |li, o, l, tmax| {
+                        if occlusion & (1 << (2 * li)) != 0 {
+                            return true;
+                        }
+                        rays += 1;
+                        if occlusion & (1 << (2 * li + 1)) != 0 {
+                            set.occluded(o, l, tmax)
+                        } else {
+                            set.occluded_marked(&fp.nodes, o, l, tmax)
+                        }
+                    },
+                );
+                (decision.lit, rays)
+            }
+            None => ctx.tracer(&s.set).decide_lit(slot as usize, p, n),
+        };
         stats.shadow_rays += rays as u64;
         if lit != s.samples.lit[idx as usize] {
             s.samples.lit[idx as usize] = lit;

@@ -8,14 +8,17 @@ use crate::features::{feature_for, FeatureInput};
 use crate::ms;
 use crate::scene::PosedCharacter;
 use crate::trace::{
-    lit_with_bounds, Camera, PartMask, PixelTracer, PixelWindow, SampleBuffer, Shading,
-    TriangleSet, NO_HIT,
+    for_each_shadow_segment, lit_with_bounds, Camera, PartMask, PixelTracer, PixelWindow,
+    SampleBuffer, Shading, TriangleSet, NO_HIT,
 };
 use glam::Vec3A;
-use obvhs::aabb::Aabb;
+use obvhs::{aabb::Aabb, ray::Ray};
 use rayon::prelude::*;
 use std::sync::Arc;
 use std::time::Instant;
+
+/// Lights up to which a reference keeps its shadow-dependent pixels' occlusion.
+pub(super) const CACHED_SHADOW_LIGHTS: usize = 16;
 
 /// The reference evaluation of a step and its per-pixel caches.
 #[derive(Default)]
@@ -30,6 +33,16 @@ pub(super) struct Reference {
     pub(super) samples: SampleBuffer,
     /// Pixels whose lit/unlit decision cast shadow rays.
     pub(super) shadow_dependent: Vec<u32>,
+    /// Per `shadow_dependent` pixel, what occludes its shadow segments at θ: for light
+    /// `i`, bit 2i the environment, bit 2i + 1 the character (empty with more than
+    /// [`CACHED_SHADOW_LIGHTS`] lights). A move keeps the environment's answers and,
+    /// where the character did not occlude, asks only the moved triangles.
+    pub(super) shadow_occlusion: Vec<u32>,
+    /// The shadow segments of the `shadow_dependent` pixels, pixel after pixel: pixel
+    /// `d`'s end where `shadow_segment_end[d]` says (a move tests them against its
+    /// bounds without recomputing them).
+    pub(super) shadow_segments: Vec<Ray>,
+    pub(super) shadow_segment_end: Vec<u32>,
     /// Per distinct visibility mask, its unoccluded pixels.
     pub(super) unoccluded: Vec<(PartMask, Vec<bool>)>,
     /// Per unit, its moved triangles' bounds at θ.
@@ -126,6 +139,10 @@ pub(super) fn build_reference(
     // Re-deciding is cheap next to tracing, so find them again rather than storing
     // counts per pixel during the parallel pass.
     r.shadow_dependent.clear();
+    r.shadow_occlusion.clear();
+    r.shadow_segments.clear();
+    r.shadow_segment_end.clear();
+    let cache_occlusion = scene.lights.len() <= CACHED_SHADOW_LIGHTS;
     if scene.perception.lighting_enabled && scene.lights.iter().any(|l| l.casts_shadows) {
         for j in window.y0..window.y1 {
             for i in window.x0..window.x1 {
@@ -145,7 +162,7 @@ pub(super) fn build_reference(
                     albedo,
                     p,
                     nrm,
-                    |_, _, _| false,
+                    |_, _, _, _| false,
                 );
                 let d2 = lit_with_bounds(
                     &scene.lights,
@@ -154,11 +171,28 @@ pub(super) fn build_reference(
                     albedo,
                     p,
                     nrm,
-                    |_, _, _| true,
+                    |_, _, _, _| true,
                 );
                 // Undecided by the bounds alone when all-clear and all-shadowed differ.
                 if d.lit != d2.lit {
                     r.shadow_dependent.push(k as u32);
+                    let mut occlusion = 0u32;
+                    let segments = &mut r.shadow_segments;
+                    for_each_shadow_segment(&scene.lights, p, nrm, |i, o, l, tmax| {
+                        segments.push(Ray::new(o, l, 0.0, tmax));
+                        if cache_occlusion {
+                            if scene.environment.occluded(o, l, tmax) {
+                                occlusion |= 1 << (2 * i);
+                            }
+                            if set.occluded(o, l, tmax) {
+                                occlusion |= 1 << (2 * i + 1);
+                            }
+                        }
+                    });
+                    r.shadow_segment_end.push(segments.len() as u32);
+                    if cache_occlusion {
+                        r.shadow_occlusion.push(occlusion);
+                    }
                 }
             }
         }
