@@ -489,11 +489,8 @@ fn retrace(
         if s.stamp[idx as usize] == token {
             continue;
         }
-        let start = d
-            .checked_sub(1)
-            .map_or(0, |e| reference.shadow_segment_end[e]);
-        let segments =
-            &reference.shadow_segments[start as usize..reference.shadow_segment_end[d] as usize];
+        let stride = scene.lights.len().max(1);
+        let segments = &reference.shadow_segments[d * stride..(d + 1) * stride];
         if !segments.iter().any(|ray| shadow_segment_meets(ray, &boxes)) {
             continue;
         }

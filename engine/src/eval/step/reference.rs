@@ -20,6 +20,15 @@ use std::time::Instant;
 /// Lights up to which a reference keeps its shadow-dependent pixels' occlusion.
 pub(super) const CACHED_SHADOW_LIGHTS: usize = 16;
 
+/// An empty shadow segment: no box test passes it (`tmax = −∞`).
+pub(super) const NO_SEGMENT: Ray = Ray {
+    origin: Vec3A::ZERO,
+    direction: Vec3A::X,
+    inv_direction: Vec3A::X,
+    tmin: 0.0,
+    tmax: f32::NEG_INFINITY,
+};
+
 /// The reference evaluation of a step and its per-pixel caches.
 #[derive(Default)]
 pub(super) struct Reference {
@@ -38,11 +47,10 @@ pub(super) struct Reference {
     /// [`CACHED_SHADOW_LIGHTS`] lights). A move keeps the environment's answers and,
     /// where the character did not occlude, asks only the moved triangles.
     pub(super) shadow_occlusion: Vec<u32>,
-    /// The shadow segments of the `shadow_dependent` pixels, pixel after pixel: pixel
-    /// `d`'s end where `shadow_segment_end[d]` says (a move tests them against its
-    /// bounds without recomputing them).
+    /// The shadow segments of the `shadow_dependent` pixels, one per light, pixel after
+    /// pixel ([`NO_SEGMENT`] where a light adds nothing): a move tests them against its
+    /// bounds without recomputing them.
     pub(super) shadow_segments: Vec<Ray>,
-    pub(super) shadow_segment_end: Vec<u32>,
     /// Per distinct visibility mask, its unoccluded pixels.
     pub(super) unoccluded: Vec<(PartMask, Vec<bool>)>,
     /// Per unit, its moved triangles' bounds at θ.
@@ -141,7 +149,6 @@ pub(super) fn build_reference(
     r.shadow_dependent.clear();
     r.shadow_occlusion.clear();
     r.shadow_segments.clear();
-    r.shadow_segment_end.clear();
     let cache_occlusion = scene.lights.len() <= CACHED_SHADOW_LIGHTS;
     if scene.perception.lighting_enabled && scene.lights.iter().any(|l| l.casts_shadows) {
         for j in window.y0..window.y1 {
@@ -176,26 +183,43 @@ pub(super) fn build_reference(
                 // Undecided by the bounds alone when all-clear and all-shadowed differ.
                 if d.lit != d2.lit {
                     r.shadow_dependent.push(k as u32);
-                    let mut occlusion = 0u32;
-                    let segments = &mut r.shadow_segments;
-                    for_each_shadow_segment(&scene.lights, p, nrm, |i, o, l, tmax| {
-                        segments.push(Ray::new(o, l, 0.0, tmax));
-                        if cache_occlusion {
-                            if scene.environment.occluded(o, l, tmax) {
-                                occlusion |= 1 << (2 * i);
-                            }
-                            if set.occluded(o, l, tmax) {
-                                occlusion |= 1 << (2 * i + 1);
-                            }
-                        }
-                    });
-                    r.shadow_segment_end.push(segments.len() as u32);
-                    if cache_occlusion {
-                        r.shadow_occlusion.push(occlusion);
-                    }
                 }
             }
         }
+    }
+    // Their shadow segments, one slot per light (a light that adds nothing there keeps
+    // an empty one), and what occludes them, in parallel: several rays per pixel.
+    let stride = scene.lights.len().max(1);
+    let (dependent, set_ref) = (&r.shadow_dependent, set);
+    r.shadow_segments
+        .resize(dependent.len() * stride, NO_SEGMENT);
+    r.shadow_occlusion.resize(dependent.len(), 0);
+    r.shadow_segments
+        .par_chunks_mut(stride)
+        .zip(r.shadow_occlusion.par_iter_mut())
+        .zip(dependent.par_iter())
+        .for_each(|((segments, occlusion), &k)| {
+            let (t, slot) = r.hit[k as usize];
+            let (i, j) = (k % camera.width, k / camera.width);
+            let dir = camera.ray_direction(i, j);
+            let p = ctx.origin + dir * t;
+            let nrm = PixelTracer::facing_normal(set_ref, slot as usize, dir);
+            segments.fill(NO_SEGMENT);
+            *occlusion = 0;
+            for_each_shadow_segment(&scene.lights, p, nrm, |li, o, l, tmax| {
+                segments[li] = Ray::new(o, l, 0.0, tmax);
+                if cache_occlusion {
+                    if scene.environment.occluded(o, l, tmax) {
+                        *occlusion |= 1 << (2 * li);
+                    }
+                    if set_ref.occluded(o, l, tmax) {
+                        *occlusion |= 1 << (2 * li + 1);
+                    }
+                }
+            });
+        });
+    if !cache_occlusion {
+        r.shadow_occlusion.clear();
     }
     // Unoccluded pixels per distinct visibility mask.
     let mut masks: Vec<PartMask> = Vec::new();
