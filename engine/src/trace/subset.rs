@@ -178,16 +178,11 @@ impl TriangleSet {
         dir: Vec3A,
         mask: &PartMask,
     ) -> bool {
-        let Some(bvh) = self.bvh.as_ref() else {
-            return false;
-        };
         let ray = Ray::new(origin, dir, 0.0, f32::INFINITY);
         // Parts of another topology's nodes (a wrong length) do not prune.
         let keep =
             |i: usize| marked.contains(i) && node_parts.get(i).is_none_or(|p| p.intersects(mask));
-        with_stack(2 * bvh.max_depth + 2, |stack| {
-            self.any_hit_where(stack, &ray, keep, |k| mask.contains(self.part[k]))
-        })
+        self.any_hit_below(&ray, keep, |k| mask.contains(self.part[k]))
     }
 
     /// [`TriangleSet::hits_any_in`] that skips subtrees holding no part of `mask`
@@ -209,21 +204,30 @@ impl TriangleSet {
         }
         let ray = Ray::new(origin, dir, 0.0, f32::INFINITY);
         let keep = |i: usize| node_parts[i].intersects(mask);
-        with_stack(2 * bvh.max_depth + 2, |stack| {
-            self.any_hit_where(stack, &ray, keep, |k| mask.contains(self.part[k]))
-        })
+        self.any_hit_below(&ray, keep, |k| mask.contains(self.part[k]))
     }
 
     /// Whether a triangle of the marked leaves meets the segment `origin + t·dir`,
     /// `t ∈ [0, tmax)` (a shadow segment: [`TriangleSet::occluded`] over those leaves).
     #[inline]
     pub fn occluded_marked(&self, marked: &NodeSet, origin: Vec3A, dir: Vec3A, tmax: f32) -> bool {
+        let ray = Ray::new(origin, dir, 0.0, tmax);
+        self.any_hit_below(&ray, |i| marked.contains(i), |_| true)
+    }
+
+    /// [`TriangleSet::any_hit_where`] over a stack as deep as this set's BVH needs.
+    #[inline]
+    fn any_hit_below(
+        &self,
+        ray: &Ray,
+        keep: impl Fn(usize) -> bool,
+        tri_ok: impl Fn(usize) -> bool,
+    ) -> bool {
         let Some(bvh) = self.bvh.as_ref() else {
             return false;
         };
-        let ray = Ray::new(origin, dir, 0.0, tmax);
         with_stack(2 * bvh.max_depth + 2, |stack| {
-            self.any_hit_where(stack, &ray, |i| marked.contains(i), |_| true)
+            self.any_hit_where(stack, ray, keep, tri_ok)
         })
     }
 
