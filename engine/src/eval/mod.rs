@@ -38,6 +38,20 @@ pub struct StageTimes {
     pub total_ms: f64,
 }
 
+impl std::ops::Add for StageTimes {
+    type Output = StageTimes;
+    fn add(self, o: StageTimes) -> StageTimes {
+        StageTimes {
+            pose_ms: self.pose_ms + o.pose_ms,
+            skin_ms: self.skin_ms + o.skin_ms,
+            bvh_ms: self.bvh_ms + o.bvh_ms,
+            trace_ms: self.trace_ms + o.trace_ms,
+            features_ms: self.features_ms + o.features_ms,
+            total_ms: self.total_ms + o.total_ms,
+        }
+    }
+}
+
 pub struct Evaluation {
     pub values: Vec<FeatureOutput>,
     pub samples: SampleBuffer,

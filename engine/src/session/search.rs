@@ -71,8 +71,7 @@ impl Tally {
     fn count(&mut self, t: &StageTimes, stats: &TraceStats, evaluations: u32) {
         self.times.add_evaluation(t);
         self.times.evaluations += evaluations;
-        self.rays.primary_rays += stats.primary_rays;
-        self.rays.shadow_rays += stats.shadow_rays;
+        self.rays += *stats;
     }
 }
 

@@ -9,7 +9,7 @@
 //! [`PixelHit`].
 use super::shading::{lit_with_bounds, shade};
 use super::shading::{Light, Perception};
-use super::{NodeSet, PartId, TriangleSet, PART_BACKGROUND};
+use super::{BitSet, PartId, TriangleSet, PART_BACKGROUND};
 use glam::Vec3A;
 
 /// No hit: `(t = ∞, no triangle)`.
@@ -122,7 +122,7 @@ impl PixelTracer<'_> {
         dir: Vec3A,
         env: (f32, u32),
         candidate: (f32, u32),
-        moved: &NodeSet,
+        moved: &BitSet,
         shading: Shading,
     ) -> PixelHit {
         let tmax = candidate.0.min(env.0);

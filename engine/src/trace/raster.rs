@@ -71,6 +71,22 @@ pub struct TraceStats {
     pub shadow_rays: u64,
 }
 
+impl std::ops::Add for TraceStats {
+    type Output = TraceStats;
+    fn add(self, o: TraceStats) -> TraceStats {
+        TraceStats {
+            primary_rays: self.primary_rays + o.primary_rays,
+            shadow_rays: self.shadow_rays + o.shadow_rays,
+        }
+    }
+}
+
+impl std::ops::AddAssign for TraceStats {
+    fn add_assign(&mut self, o: TraceStats) {
+        *self = *self + o;
+    }
+}
+
 /// Traces every pixel of `camera` against the environment and the character and fills
 /// `out`. Shading runs for character hits, and for environment hits too when
 /// `shade_environment` is set (for luminance pictures; features never need it).

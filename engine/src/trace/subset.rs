@@ -1,5 +1,5 @@
 //! Ray queries over part of a [`TriangleSet`]'s BVH: the subtrees of the nodes a
-//! [`NodeSet`] marks.
+//! [`BitSet`] of node indices marks.
 //!
 //! The step evaluator marks the leaves a move rewrites and every node above them. A
 //! triangle the move left in place keeps its intersection with every ray, so a ray whose
@@ -15,18 +15,19 @@ use super::{PartMask, TriangleSet};
 use glam::Vec3A;
 use obvhs::{bvh2::node::Bvh2Node, ray::Ray};
 
-/// A set of BVH node indices (a bitset), reused between moves.
+/// A set of indices below a fixed bound (BVH nodes, BVH slots), one bit each, reused
+/// between moves.
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
-pub struct NodeSet(Vec<u64>);
+pub struct BitSet(Vec<u64>);
 
-impl NodeSet {
-    /// Empties the set and makes room for node indices below `nodes`.
-    pub fn reset(&mut self, nodes: usize) {
+impl BitSet {
+    /// Empties the set and makes room for indices below `n`.
+    pub fn reset(&mut self, n: usize) {
         self.0.clear();
-        self.0.resize(nodes.div_ceil(64), 0);
+        self.0.resize(n.div_ceil(64), 0);
     }
 
-    /// Adds node `i` (within the size given to [`NodeSet::reset`]).
+    /// Adds `i` (below the bound given to [`BitSet::reset`]).
     #[inline]
     pub fn insert(&mut self, i: u32) {
         self.0[i as usize >> 6] |= 1 << (i & 63);
@@ -38,12 +39,12 @@ impl NodeSet {
     }
 
     /// Makes this set equal to `other`, reusing its buffer.
-    pub fn copy_from(&mut self, other: &NodeSet) {
+    pub fn copy_from(&mut self, other: &BitSet) {
         self.0.clone_from(&other.0);
     }
 
     /// Adds every node of `other`.
-    pub fn union_with(&mut self, other: &NodeSet) {
+    pub fn union_with(&mut self, other: &BitSet) {
         if self.0.len() < other.0.len() {
             self.0.resize(other.0.len(), 0);
         }
@@ -53,9 +54,9 @@ impl NodeSet {
     }
 }
 
-/// Runs `f` over a traversal stack of at least `len` entries: on the machine stack
-/// (a short one where it will do, as zeroing it is part of every query) unless the
-/// BVH is deeper than any sane build.
+/// Runs `f` over a traversal stack of at least `len` entries ([`TriangleSet::bvh_height`]
+/// gives it): on the machine stack (a short one where it will do, as zeroing it is part
+/// of every query) unless the BVH is deeper than any sane build.
 #[inline(always)]
 fn with_stack<R>(len: usize, f: impl FnOnce(&mut [u32]) -> R) -> R {
     if len <= 32 {
@@ -77,14 +78,14 @@ impl TriangleSet {
     #[inline]
     pub fn closest_hit_marked(
         &self,
-        marked: &NodeSet,
+        marked: &BitSet,
         origin: Vec3A,
         dir: Vec3A,
         tmax: f32,
     ) -> Option<(f32, usize)> {
         let bvh = self.bvh.as_ref()?;
         let ray = Ray::new(origin, dir, 0.0, tmax);
-        with_stack(bvh.max_depth + 1, |stack| {
+        with_stack(self.bvh_height() + 1, |stack| {
             self.closest_marked_with(stack, &bvh.nodes, marked, ray)
         })
     }
@@ -93,7 +94,7 @@ impl TriangleSet {
         &self,
         stack: &mut [u32],
         nodes: &[Bvh2Node],
-        marked: &NodeSet,
+        marked: &BitSet,
         mut ray: Ray,
     ) -> Option<(f32, usize)> {
         let mut best = None;
@@ -130,23 +131,19 @@ impl TriangleSet {
                 std::mem::swap(&mut near_t, &mut far_t);
                 std::mem::swap(&mut near, &mut far);
             }
-            let go_near = near_t < ray.tmax && {
-                if nodes[near].is_leaf() {
-                    leaf(&nodes[near], &mut ray);
-                    false
-                } else {
-                    true
+            // Whether to descend into child `i` met at `t`: a leaf met is tested at once.
+            let mut descend = |i: usize, t: f32, ray: &mut Ray| {
+                t < ray.tmax && {
+                    let is_leaf = nodes[i].is_leaf();
+                    if is_leaf {
+                        leaf(&nodes[i], ray);
+                    }
+                    !is_leaf
                 }
             };
+            let go_near = descend(near, near_t, &mut ray);
             // `ray.tmax` may have shrunk in the near leaf, as in obvhs.
-            let go_far = far_t < ray.tmax && {
-                if nodes[far].is_leaf() {
-                    leaf(&nodes[far], &mut ray);
-                    false
-                } else {
-                    true
-                }
-            };
+            let go_far = descend(far, far_t, &mut ray);
             pair = match (go_near, go_far) {
                 (true, true) => {
                     stack[top] = nodes[far].first_index;
@@ -172,7 +169,7 @@ impl TriangleSet {
     #[inline]
     pub fn hits_any_in_marked(
         &self,
-        marked: &NodeSet,
+        marked: &BitSet,
         node_parts: &[PartMask],
         origin: Vec3A,
         dir: Vec3A,
@@ -210,7 +207,7 @@ impl TriangleSet {
     /// Whether a triangle of the marked leaves meets the segment `origin + t·dir`,
     /// `t ∈ [0, tmax)` (a shadow segment: [`TriangleSet::occluded`] over those leaves).
     #[inline]
-    pub fn occluded_marked(&self, marked: &NodeSet, origin: Vec3A, dir: Vec3A, tmax: f32) -> bool {
+    pub fn occluded_marked(&self, marked: &BitSet, origin: Vec3A, dir: Vec3A, tmax: f32) -> bool {
         let ray = Ray::new(origin, dir, 0.0, tmax);
         self.any_hit_below(&ray, |i| marked.contains(i), |_| true)
     }
@@ -223,10 +220,10 @@ impl TriangleSet {
         keep: impl Fn(usize) -> bool,
         tri_ok: impl Fn(usize) -> bool,
     ) -> bool {
-        let Some(bvh) = self.bvh.as_ref() else {
+        if self.bvh.is_none() {
             return false;
-        };
-        with_stack(2 * bvh.max_depth + 2, |stack| {
+        }
+        with_stack(2 * self.bvh_height() + 2, |stack| {
             self.any_hit_where(stack, ray, keep, tri_ok)
         })
     }

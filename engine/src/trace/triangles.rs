@@ -112,6 +112,8 @@ pub struct RefitPlan {
     /// partial refit walks up from the rewritten leaves instead of over every node.
     parent: Vec<u32>,
     depth: Vec<u32>,
+    /// Levels of the tree (the deepest node's depth + 1; 0 when empty).
+    height: usize,
 }
 
 /// [`TriangleSet::refit_slots`] walks up from the rewritten leaves when they are fewer
@@ -162,6 +164,7 @@ impl RefitPlan {
         }
         preorder.reverse();
         plan.inner = preorder;
+        plan.height = plan.depth.iter().max().map_or(0, |&d| d as usize + 1);
         plan
     }
 
@@ -180,7 +183,67 @@ impl RefitPlan {
         &self.depth
     }
 
-    fn fits(&self, bvh: &Bvh2, slots: usize) -> bool {
+    /// The inner nodes above `leaves` (repeats allowed), each once, deepest first: children
+    /// before parents, the order a refit updates them in. They live in `scratch` until
+    /// its next use; its flags are all clear again on return.
+    pub fn inner_above<'s>(
+        &self,
+        leaves: impl IntoIterator<Item = u32>,
+        scratch: &'s mut RefitScratch,
+    ) -> &'s [u32] {
+        let RefitScratch {
+            dirty,
+            inner,
+            sorted,
+            per_depth,
+        } = scratch;
+        if dirty.len() != self.parent.len() {
+            dirty.clear();
+            dirty.resize(self.parent.len(), false);
+        }
+        // Walk up from each leaf to the first node already met, counting per depth. A
+        // leaf is never a parent, so flags the caller set on leaves are not read.
+        inner.clear();
+        per_depth.clear();
+        for mut i in leaves {
+            while i != 0 {
+                i = self.parent[i as usize];
+                if dirty[i as usize] {
+                    break;
+                }
+                dirty[i as usize] = true;
+                inner.push(i);
+                let d = self.depth[i as usize] as usize;
+                if per_depth.len() <= d {
+                    per_depth.resize(d + 1, 0);
+                }
+                per_depth[d] += 1;
+            }
+        }
+        // Counting sort by depth, deepest first.
+        let mut start = 0u32;
+        for c in per_depth.iter_mut().rev() {
+            let n = *c;
+            *c = start;
+            start += n;
+        }
+        sorted.clear();
+        sorted.resize(inner.len(), 0);
+        for &i in inner.iter() {
+            let at = &mut per_depth[self.depth[i as usize] as usize];
+            sorted[*at as usize] = i;
+            *at += 1;
+            dirty[i as usize] = false;
+        }
+        sorted
+    }
+
+    /// Levels of the tree: its deepest node's depth + 1.
+    pub fn height(&self) -> usize {
+        self.height
+    }
+
+    pub(super) fn fits(&self, bvh: &Bvh2, slots: usize) -> bool {
         self.leaf_of_slot.len() == slots
             && self.leaves.len() + self.inner.len() == bvh.nodes.len()
             && self.parent.len() == bvh.nodes.len()
@@ -377,12 +440,7 @@ impl TriangleSet {
         }
         let bvh = self.bvh.as_mut().expect("checked");
         let plan = &self.refit_plan;
-        let RefitScratch {
-            dirty,
-            inner,
-            sorted,
-            per_depth,
-        } = scratch;
+        let dirty = &mut scratch.dirty;
         if dirty.len() != bvh.nodes.len() {
             dirty.clear();
             dirty.resize(bvh.nodes.len(), false);
@@ -407,47 +465,15 @@ impl TriangleSet {
             dirty.fill(false);
             return;
         }
-        // The inner nodes above the rewritten leaves, counted per depth.
-        inner.clear();
-        per_depth.clear();
-        for &s in slots {
-            let mut i = plan.leaf_of_slot[s as usize];
-            while i != 0 {
-                i = plan.parent[i as usize];
-                if dirty[i as usize] {
-                    break;
-                }
-                dirty[i as usize] = true;
-                inner.push(i);
-                let d = plan.depth[i as usize] as usize;
-                if per_depth.len() <= d {
-                    per_depth.resize(d + 1, 0);
-                }
-                per_depth[d] += 1;
-            }
-        }
-        // Counting sort by depth, deepest first.
-        let mut start = 0u32;
-        for c in per_depth.iter_mut().rev() {
-            let n = *c;
-            *c = start;
-            start += n;
-        }
-        sorted.clear();
-        sorted.resize(inner.len(), 0);
-        for &i in inner.iter() {
-            let at = &mut per_depth[plan.depth[i as usize] as usize];
-            sorted[*at as usize] = i;
-            *at += 1;
-        }
-        for &i in sorted.iter() {
+        for &i in plan.inner_above(
+            slots.iter().map(|&s| plan.leaf_of_slot[s as usize]),
+            scratch,
+        ) {
             set_inner_box(bvh, i);
         }
+        let dirty = &mut scratch.dirty;
         for &s in slots {
             dirty[plan.leaf_of_slot[s as usize] as usize] = false;
-        }
-        for &i in inner.iter() {
-            dirty[i as usize] = false;
         }
     }
 }
@@ -467,6 +493,31 @@ fn set_inner_box(bvh: &mut Bvh2, i: u32) {
     let c = bvh.nodes[i as usize].first_index as usize;
     let b = bvh.nodes[c].aabb().union(bvh.nodes[c + 1].aabb());
     bvh.nodes[i as usize].set_aabb(b);
+}
+
+/// Makes `dst` a copy of `src`, reusing its buffers. Every field is copied, `max_depth`
+/// (what traversal stacks are sized by) among them: a copy over a BVH of another build
+/// must not keep that build's depth.
+fn copy_bvh(dst: &mut Bvh2, src: &Bvh2) {
+    let Bvh2 {
+        nodes,
+        primitive_indices,
+        primitive_indices_freelist,
+        primitives_to_nodes,
+        parents,
+        children_are_ordered_after_parents,
+        max_depth,
+        uses_spatial_splits,
+    } = src;
+    dst.nodes.clone_from(nodes);
+    dst.primitive_indices.clone_from(primitive_indices);
+    dst.primitive_indices_freelist
+        .clone_from(primitive_indices_freelist);
+    dst.primitives_to_nodes.clone_from(primitives_to_nodes);
+    dst.parents.clone_from(parents);
+    dst.children_are_ordered_after_parents = *children_are_ordered_after_parents;
+    dst.max_depth = *max_depth;
+    dst.uses_spatial_splits = *uses_spatial_splits;
 }
 
 impl Pending {
@@ -514,12 +565,7 @@ impl TriangleSet {
         self.slot_of = other.slot_of.clone();
         self.refit_plan = other.refit_plan.clone();
         match (&mut self.bvh, &other.bvh) {
-            (Some(mine), Some(theirs))
-                if mine.primitive_indices.len() == theirs.primitive_indices.len() =>
-            {
-                mine.nodes.clone_from(&theirs.nodes);
-                mine.primitive_indices.clone_from(&theirs.primitive_indices);
-            }
+            (Some(mine), Some(theirs)) => copy_bvh(mine, theirs),
             (mine, theirs) => mine.clone_from(theirs),
         }
     }
@@ -558,6 +604,16 @@ impl TriangleSet {
             let c = bvh.nodes[i as usize].first_index as usize;
             let b = bvh.nodes[c].aabb().union(bvh.nodes[c + 1].aabb());
             bvh.nodes[i as usize].set_aabb(b);
+        }
+    }
+
+    /// Levels of this set's BVH, what a traversal stack must hold: exact from its
+    /// topology's plan, else obvhs's bound (`max_depth`, at least 96).
+    pub fn bvh_height(&self) -> usize {
+        match &self.bvh {
+            Some(b) if self.refit_plan.fits(b, self.tris.len()) => self.refit_plan.height,
+            Some(b) => b.max_depth,
+            None => 0,
         }
     }
 

@@ -66,6 +66,32 @@ fn camera(yaw_deg: f32, dist: f32, px: u32) -> Camera {
 }
 
 /// Naive features of `animation ⊕ omega`.
+/// A step request for m(t) at its default morph weights, one h for every unit, no
+/// previous mask and no cancel token.
+fn request<'a>(
+    scene: &'a Scene,
+    animation: &'a [Transform],
+    units: &'a [WarpUnit],
+    omega: &'a [f64],
+    h: f64,
+    camera: &'a Camera,
+    queries: &'a [FeatureQuery],
+) -> StepRequest<'a> {
+    StepRequest {
+        scene,
+        animation,
+        morph: MorphWeights::defaults(),
+        units,
+        omega,
+        h,
+        unit_h: None,
+        camera,
+        queries,
+        previous: None,
+        cancel: Cancel::never(),
+    }
+}
+
 fn naive(
     scene: &Scene,
     animation: &[Transform],
@@ -109,17 +135,8 @@ fn check(
         .samples
         .perceived_parts();
     let req = StepRequest {
-        scene,
-        animation: &m,
-        morph: MorphWeights::defaults(),
-        units: &units,
-        omega: &omega,
-        h,
-        unit_h: None,
-        camera: cam,
-        queries: &q,
         previous: Some(&previous),
-        cancel: Cancel::never(),
+        ..request(scene, &m, &units, &omega, h, cam, &q)
     };
     let mut eval = StepEvaluator::new();
     let fast = eval.evaluate(&req).unwrap();
@@ -381,19 +398,7 @@ fn step_rejects_bad_input_with_the_field() {
     let q = queries(sc);
     let mut eval = StepEvaluator::new();
     let omega = vec![0.0; units.len()];
-    let req = StepRequest {
-        scene: sc,
-        animation: &m,
-        morph: MorphWeights::defaults(),
-        units: &units,
-        omega: &omega,
-        h: 0.05,
-        unit_h: None,
-        camera: &cam,
-        queries: &q,
-        previous: None,
-        cancel: Cancel::never(),
-    };
+    let req = request(sc, &m, &units, &omega, 0.05, &cam, &q);
     let bad_omega = vec![0.0; 3];
     let nan_omega = {
         let mut o = omega.clone();
@@ -576,19 +581,7 @@ fn one_evaluator_follows_a_moved_occluder_and_a_moved_camera() {
         ("pillar again, side", sc, &side),
     ] {
         let v = eval
-            .evaluate(&StepRequest {
-                scene: s,
-                animation: &m,
-                morph: MorphWeights::defaults(),
-                units: &units,
-                omega: &omega,
-                h: 0.05,
-                unit_h: None,
-                camera: cam,
-                queries: &q,
-                previous: None,
-                cancel: Cancel::never(),
-            })
+            .evaluate(&request(s, &m, &units, &omega, 0.05, cam, &q))
             .unwrap();
         let center: Vec<f64> = v.center.iter().map(|o| o.value).collect();
         assert_eq!(
@@ -625,20 +618,8 @@ fn a_playing_clip_rebuilds_the_template_rarely() {
     for f in 0..frames {
         let mut m = sc.rest_pose();
         clip.sample(f as f32 / 30.0, &mut m);
-        eval.evaluate(&StepRequest {
-            scene: sc,
-            animation: &m,
-            morph: MorphWeights::defaults(),
-            units: &units,
-            omega: &omega,
-            h: 0.02,
-            unit_h: None,
-            camera: &cam,
-            queries: &q,
-            previous: None,
-            cancel: Cancel::never(),
-        })
-        .unwrap();
+        eval.evaluate(&request(sc, &m, &units, &omega, 0.02, &cam, &q))
+            .unwrap();
     }
     println!(
         "{} template builds over {frames} frames of wave_right",
@@ -668,19 +649,7 @@ fn evaluators_on_one_scene_share_the_template() {
     let (mut a, mut b) = (StepEvaluator::new(), StepEvaluator::new());
     let mut m = sc.rest_pose();
     clip.sample(0.4, &mut m);
-    let req = StepRequest {
-        scene: sc,
-        animation: &m,
-        morph: MorphWeights::defaults(),
-        units: &units,
-        omega: &omega,
-        h: 0.02,
-        unit_h: None,
-        camera: &cam,
-        queries: &q,
-        previous: None,
-        cancel: Cancel::never(),
-    };
+    let req = request(sc, &m, &units, &omega, 0.02, &cam, &q);
     let va = a.evaluate(&req).unwrap();
     let vb = b.evaluate(&req).unwrap();
     assert_eq!(a.rebuilds, 1);

@@ -2,7 +2,7 @@
 //! against brute force over the marked leaves' triangles.
 use glam::Vec3A;
 use obvhs::triangle::Triangle;
-use viswarp_engine::trace::{NodeSet, PartMask, TriangleSet};
+use viswarp_engine::trace::{BitSet, PartMask, TriangleSet};
 
 /// Seeded xorshift64*, uniform in [0, 1).
 struct XorShift(u64);
@@ -37,10 +37,10 @@ fn soup(rng: &mut XorShift, n: usize) -> TriangleSet {
 }
 
 /// The leaves holding a random quarter of the slots, and every node above them.
-fn marks(rng: &mut XorShift, set: &TriangleSet) -> (NodeSet, Vec<bool>) {
+fn marks(rng: &mut XorShift, set: &TriangleSet) -> (BitSet, Vec<bool>) {
     let plan = set.topology_plan();
     let nodes = set.bvh.as_ref().unwrap().nodes.len();
-    let mut marked = NodeSet::default();
+    let mut marked = BitSet::default();
     marked.reset(nodes);
     let mut in_leaf = vec![false; set.len()];
     let leaf_of = plan.leaf_of_slot();
@@ -114,7 +114,7 @@ fn marked_closest_hit_is_the_closest_among_the_marked_leaves() {
 fn every_node_marked_is_the_full_traversal() {
     let mut rng = XorShift(0xD1B5_4A32_D192_ED03);
     let set = soup(&mut rng, 2000);
-    let mut all = NodeSet::default();
+    let mut all = BitSet::default();
     let nodes = set.bvh.as_ref().unwrap().nodes.len();
     all.reset(nodes);
     for i in 0..nodes as u32 {
@@ -132,7 +132,7 @@ fn every_node_marked_is_the_full_traversal() {
     }
     assert!(hits > 1000, "{hits} hits");
     // Nothing marked: nothing hit, where the full traversal hits.
-    let mut none = NodeSet::default();
+    let mut none = BitSet::default();
     none.reset(nodes);
     for (o, d) in rays(&mut rng, 200) {
         assert_eq!(set.closest_hit_marked(&none, o, d, f32::INFINITY), None);
@@ -168,4 +168,36 @@ fn marked_any_hit_in_a_mask_matches_brute_force() {
         }
     }
     assert!(yes > 300 && no > 300, "{yes} hits, {no} misses");
+}
+
+#[test]
+fn a_set_copied_over_another_build_keeps_its_traversal_bound() {
+    // A worker's scratch is copied over when the template is rebuilt. obvhs sizes its
+    // traversal stacks by `max_depth` (at least 96; more for a deep hostile build), so
+    // a copy must not keep the old build's.
+    let mut rng = XorShift(0x5851_F42D_4C95_7F2D);
+    let mut deep = soup(&mut rng, 3000);
+    deep.bvh.as_mut().unwrap().max_depth = 300;
+    let mut copy = soup(&mut rng, 4);
+    copy.copy_from(&deep);
+    assert_eq!(copy.bvh.as_ref().unwrap().max_depth, 300);
+    // The subset kernels size theirs by the exact height, which the copy keeps too.
+    assert_eq!(copy.bvh_height(), deep.bvh_height());
+    assert!(
+        deep.bvh_height() > 4 && deep.bvh_height() < 96,
+        "{}",
+        deep.bvh_height()
+    );
+    let mut all = BitSet::default();
+    let nodes = deep.bvh.as_ref().unwrap().nodes.len();
+    all.reset(nodes);
+    for i in 0..nodes as u32 {
+        all.insert(i);
+    }
+    for (o, d) in rays(&mut rng, 500) {
+        assert_eq!(
+            copy.closest_hit_marked(&all, o, d, f32::INFINITY),
+            deep.closest_hit(o, d, f32::INFINITY)
+        );
+    }
 }

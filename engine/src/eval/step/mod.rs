@@ -130,7 +130,7 @@ fn shared_plan(scene: &Scene, units: &[WarpUnit], template: &Template) -> Arc<St
     }
     // Built outside the lock: two evaluators racing build one each, and both work.
     let mut plan = StepPlan::new(scene, units);
-    plan.bind(&template.set, template.topology());
+    plan.bind(&template.set);
     let plan = Arc::new(plan);
     SHARED_PLANS.offer(key, &plan, false);
     plan
@@ -363,7 +363,7 @@ impl StepEvaluator {
             && self.reference.posed.is_some()
             && self.plan.as_ref().is_some_and(|p| {
                 p.bound_to != 0
-                    && p.bound_to == self.reference.template_generation
+                    && p.bound_to == self.reference.template_topology
                     && p.fits(req.scene, req.units)
             });
         if fits {
@@ -536,7 +536,7 @@ impl StepEvaluator {
         }
         let plan = &**self.plan.as_ref().expect("just built");
         self.reference.node_parts = template.node_parts.clone();
-        self.reference.template_generation = template.topology();
+        self.reference.template_topology = template.topology();
         values.times.reference = build_reference(
             &mut self.reference,
             plan,
@@ -561,16 +561,7 @@ impl StepEvaluator {
         self.outputs.clear();
         self.outputs.resize(2 * w * q, 0.0);
         let generation = self.generation;
-        let combine = |a: Tally, b: Tally| -> Tally {
-            (
-                add_times(a.0, b.0),
-                TraceStats {
-                    primary_rays: a.1.primary_rays + b.1.primary_rays,
-                    shadow_rays: a.1.shadow_rays + b.1.shadow_rays,
-                },
-                a.2 + b.2,
-            )
-        };
+        let combine = |a: Tally, b: Tally| -> Tally { (a.0 + b.0, a.1 + b.1, a.2 + b.2) };
         let (times, stats, retraced) = if rayon::current_num_threads() == 1 {
             // One worker: the moves run one after another on the reference's own
             // geometry, each undoing itself, so nothing is copied.
@@ -609,8 +600,7 @@ impl StepEvaluator {
         };
         req.cancel.check()?;
         values.times.perturbations = times;
-        values.stats.primary_rays += stats.primary_rays;
-        values.stats.shadow_rays += stats.shadow_rays;
+        values.stats += stats;
         values.retraced_pixels = retraced;
         values.s_plus = vec![0.0; w * q];
         values.s_minus = vec![0.0; w * q];
@@ -626,18 +616,7 @@ impl StepEvaluator {
 }
 
 /// Summed stage times, rays and re-traced pixels of some moves.
-type Tally = (StageTimes, TraceStats, u64);
-
-fn add_times(a: StageTimes, b: StageTimes) -> StageTimes {
-    StageTimes {
-        pose_ms: a.pose_ms + b.pose_ms,
-        skin_ms: a.skin_ms + b.skin_ms,
-        bvh_ms: a.bvh_ms + b.bvh_ms,
-        trace_ms: a.trace_ms + b.trace_ms,
-        features_ms: a.features_ms + b.features_ms,
-        total_ms: a.total_ms + b.total_ms,
-    }
-}
+pub(super) type Tally = (StageTimes, TraceStats, u64);
 
 fn validate(req: &StepRequest) -> Result<()> {
     let skel = &req.scene.character.skeleton;

@@ -5,7 +5,7 @@
 use super::plan::{Corners, Footprint, StepPlan};
 use super::reference::Reference;
 use super::StageTimes;
-use super::{inflated, Ctx, StepRequest};
+use super::{inflated, Ctx, StepRequest, Tally};
 use crate::features::{feature_for, FeatureInput};
 use crate::ms;
 use crate::rig::{apply_units, local_to_model, skin_vertex_of, Transform};
@@ -23,8 +23,8 @@ use std::time::Instant;
 #[derive(Default)]
 pub(super) struct Scratch {
     pub(super) generation: u64,
-    /// Template generation of the topology `set` holds.
-    pub(super) template_generation: u64,
+    /// The template topology ([`TriangleSet::topology`]) `set` holds.
+    pub(super) template_topology: u64,
     pub(super) omega: Vec<f64>,
     pub(super) locals: Vec<Transform>,
     pub(super) model: Vec<Mat4>,
@@ -112,7 +112,7 @@ impl Scratch {
         // slots the re-pose rewrote (and the boxes) differ.
         let incremental = previous != 0
             && previous + 1 == generation
-            && self.template_generation == reference.template_generation
+            && self.template_topology == reference.template_topology
             && self.set.tris.len() == posed.set.tris.len()
             && self.set.bvh.as_ref().map(|b| b.nodes.len())
                 == posed.set.bvh.as_ref().map(|b| b.nodes.len());
@@ -124,11 +124,11 @@ impl Scratch {
                 self.set.tris[slot as usize] = posed.set.tris[slot as usize];
             }
             mine.nodes.copy_from_slice(&theirs.nodes);
-        } else if self.template_generation == reference.template_generation {
+        } else if self.template_topology == reference.template_topology {
             self.set.copy_geometry_from(&posed.set);
         } else {
             self.set.copy_from(&posed.set);
-            self.template_generation = reference.template_generation;
+            self.template_topology = reference.template_topology;
         }
     }
 
@@ -176,7 +176,7 @@ pub(super) fn perturb(
     k: usize,
     sign: f64,
     out: &mut [f64],
-) -> (StageTimes, TraceStats, u64) {
+) -> Tally {
     let h = req.unit_h.map_or(req.h, |hs| hs[k]);
     s.omega[k] = req.omega[k] + sign * h;
     let mv = Move {
@@ -200,6 +200,9 @@ pub(super) fn perturb(
 /// units whose joints `mv.fp` covers, into `out` (one value per query) and, when given,
 /// `pixels` (each query's perceived pixels); restores the scratch (but not
 /// `s.omega`, the caller's).
+///
+/// Each stage is a function of its own, kept out of line so that a profile
+/// (callgrind, perf) names it; a call per stage per move costs nothing measurable.
 pub(super) fn displace(
     reference: &Reference,
     s: &mut Scratch,
@@ -207,7 +210,7 @@ pub(super) fn displace(
     mv: &Move,
     out: &mut [f64],
     pixels: Option<&mut [u64]>,
-) -> (StageTimes, TraceStats, u64) {
+) -> Tally {
     let fp = mv.fp;
     let posed = reference.posed.as_ref().expect("reference built");
     let mut times = StageTimes::default();
@@ -399,11 +402,7 @@ fn retrace(
             } else {
                 (NO_HIT, NO_HIT)
             };
-            let t_ref = if in_reference {
-                ref_hit.0.min(ref_env.0)
-            } else {
-                f32::INFINITY
-            };
+            let t_ref = ref_hit.0.min(ref_env.0);
             let hit_moved = ref_hit.0.is_finite() && fp.moves_slot(ref_hit.1);
             if hit_moved || ta <= t_ref + 1e-4 * (1.0 + t_ref) {
                 let env = if in_reference {
@@ -485,11 +484,11 @@ fn retrace(
     // meets the moved triangles' bounds, before or after the move.
     let boxes = [before, after_box];
     let perception = &scene.perception;
+    let stride = scene.lights.len().max(1);
     for (d, &idx) in reference.shadow_dependent.iter().enumerate() {
         if s.stamp[idx as usize] == token {
             continue;
         }
-        let stride = scene.lights.len().max(1);
         let segments = &reference.shadow_segments[d * stride..(d + 1) * stride];
         if !segments.iter().any(|ray| shadow_segment_meets(ray, &boxes)) {
             continue;

@@ -2,7 +2,7 @@
 //! vertices, triangles (as BVH slots), BVH nodes — bound to the template BVH.
 use crate::rig::WarpUnit;
 use crate::scene::{MeshBind, Scene};
-use crate::trace::{NodeSet, PartId, RefitPlan, TriangleSet};
+use crate::trace::{BitSet, PartId, RefitPlan, RefitScratch, TriangleSet};
 use std::sync::Arc;
 
 /// Where a character triangle's corners come from.
@@ -28,15 +28,17 @@ pub(super) struct Footprint {
     pub(super) inputs: Vec<(u32, Corners)>,
     /// Moved triangles by BVH slot of the bound template, with their corners.
     pub(super) triangles: Vec<(u32, Corners)>,
-    /// Bitset over BVH slots of `triangles`.
-    pub(super) moved: Vec<u64>,
+    /// The BVH slots of `triangles`.
+    pub(super) moved: BitSet,
     /// BVH leaves holding a moved slot.
     pub(super) leaves: Vec<u32>,
     /// Inner nodes above `leaves`, children before parents.
     pub(super) inner: Vec<u32>,
     /// `leaves` and `inner` as a set: the subtrees a ray must search for the moved
     /// triangles.
-    pub(super) nodes: NodeSet,
+    pub(super) nodes: BitSet,
+    /// Scratch space of [`StepPlan::union_into`] writing into this footprint.
+    refit: RefitScratch,
 }
 
 impl Footprint {
@@ -51,7 +53,7 @@ impl Footprint {
         self.props.clone_from(&other.props);
         self.inputs.clone_from(&other.inputs);
         self.triangles.clone_from(&other.triangles);
-        self.moved.clone_from(&other.moved);
+        self.moved.copy_from(&other.moved);
         self.leaves.clone_from(&other.leaves);
         self.inner.clone_from(&other.inner);
         self.nodes.copy_from(&other.nodes);
@@ -59,7 +61,7 @@ impl Footprint {
 
     #[inline]
     pub(super) fn moves_slot(&self, slot: u32) -> bool {
-        self.moved[slot as usize >> 6] & (1 << (slot & 63)) != 0
+        self.moved.contains(slot as usize)
     }
 }
 
@@ -74,7 +76,8 @@ pub struct StepPlan {
     /// and the workers' copies carry them.
     pub(super) parts: (Vec<PartId>, Vec<PartId>),
     pub(super) unit_dofs: Vec<Vec<(usize, bool)>>,
-    /// Generation of the template the slots refer to (0 = unbound).
+    /// The template topology ([`TriangleSet::topology`]) the slots refer to (0 =
+    /// unbound).
     pub(super) bound_to: u64,
     /// The bound template's BVH topology (its nodes' depths order the union's refit).
     topology: Arc<RefitPlan>,
@@ -185,24 +188,14 @@ impl StepPlan {
 
     /// Maps every footprint onto the slots and nodes of `template`'s BVH (its slot map
     /// and its topology's leaves, parents and depths, computed once per build).
-    pub(super) fn bind(&mut self, template: &TriangleSet, generation: u64) {
+    pub(super) fn bind(&mut self, template: &TriangleSet) {
         let n_slots = template.order.len();
-        let computed: Vec<u32>;
-        let slot_of: &[u32] = if template.slot_of.len() == n_slots {
-            &template.slot_of
-        } else {
-            let mut v = vec![0u32; n_slots];
-            for (slot, &input) in template.order.iter().enumerate() {
-                v[input as usize] = slot as u32;
-            }
-            computed = v;
-            &computed
-        };
+        // Every build fills the slot map, and refits keep it.
+        let slot_of: &[u32] = &template.slot_of;
+        debug_assert_eq!(slot_of.len(), n_slots);
         let topology = template.topology_plan();
-        let (leaf_of, parents, depth) =
-            (topology.leaf_of_slot(), topology.parent(), topology.depth());
-        let mut is_leaf = vec![false; parents.len()];
-        let mut is_inner = vec![false; parents.len()];
+        let (leaf_of, nodes) = (topology.leaf_of_slot(), topology.parent().len());
+        let mut scratch = RefitScratch::default();
         for fp in &mut self.footprints {
             fp.triangles.clear();
             fp.triangles.extend(
@@ -213,39 +206,26 @@ impl StepPlan {
             );
             // Slot order: rewriting and restoring triangles then walks memory forward.
             fp.triangles.sort_unstable_by_key(|&(slot, _)| slot);
-            fp.moved = vec![0; n_slots.div_ceil(64)];
+            fp.moved.reset(n_slots);
+            fp.nodes.reset(nodes);
             fp.leaves.clear();
-            fp.inner.clear();
             for &(slot, _) in &fp.triangles {
-                fp.moved[slot as usize >> 6] |= 1 << (slot & 63);
-                let leaf = leaf_of.get(slot as usize).copied().unwrap_or(u32::MAX);
-                if leaf != u32::MAX && !is_leaf[leaf as usize] {
-                    is_leaf[leaf as usize] = true;
-                    fp.leaves.push(leaf);
-                    let mut i = leaf as usize;
-                    while i != 0 {
-                        i = parents[i] as usize;
-                        if is_inner[i] {
-                            break;
-                        }
-                        is_inner[i] = true;
-                        fp.inner.push(i as u32);
+                fp.moved.insert(slot);
+                if let Some(&leaf) = leaf_of.get(slot as usize) {
+                    if !fp.nodes.contains(leaf as usize) {
+                        fp.nodes.insert(leaf);
+                        fp.leaves.push(leaf);
                     }
                 }
             }
-            fp.nodes.reset(parents.len());
-            for &l in &fp.leaves {
-                is_leaf[l as usize] = false;
-                fp.nodes.insert(l);
-            }
+            fp.inner.clear();
+            fp.inner
+                .extend_from_slice(topology.inner_above(fp.leaves.iter().copied(), &mut scratch));
             for &i in &fp.inner {
-                is_inner[i as usize] = false;
                 fp.nodes.insert(i);
             }
-            fp.inner
-                .sort_by_key(|&i| std::cmp::Reverse(depth[i as usize]));
         }
-        self.bound_to = generation;
+        self.bound_to = template.topology;
         self.slots = n_slots;
         self.topology = topology;
     }
@@ -289,8 +269,7 @@ impl StepPlan {
         out.triangles.clear();
         out.leaves.clear();
         out.inner.clear();
-        out.moved.clear();
-        out.moved.resize(self.slots.div_ceil(64), 0);
+        out.moved.reset(self.slots);
         out.nodes.reset(self.topology.parent().len());
         for &k in ks {
             let fp = &self.footprints[k];
@@ -300,11 +279,8 @@ impl StepPlan {
                 dst.extend_from_slice(src);
             }
             out.props.extend_from_slice(&fp.props);
-            for (w, m) in out.moved.iter_mut().zip(&fp.moved) {
-                *w |= m;
-            }
+            out.moved.union_with(&fp.moved);
             out.leaves.extend_from_slice(&fp.leaves);
-            out.inner.extend_from_slice(&fp.inner);
             out.nodes.union_with(&fp.nodes);
         }
         let sort_dedup = |v: &mut Vec<u32>| {
@@ -316,11 +292,10 @@ impl StepPlan {
         out.vertices.iter_mut().for_each(sort_dedup);
         sort_dedup(&mut out.props);
         sort_dedup(&mut out.leaves);
-        sort_dedup(&mut out.inner);
-        // Children before parents, as the refit needs.
-        let depth = self.topology.depth();
-        out.inner
-            .sort_by_key(|&i| std::cmp::Reverse(depth.get(i as usize).copied().unwrap_or(0)));
+        let inner = self
+            .topology
+            .inner_above(out.leaves.iter().copied(), &mut out.refit);
+        out.inner.extend_from_slice(inner);
         // The moved slots in slot order, with their corners: merged from the units'
         // lists (each sorted by slot), duplicates dropped.
         for &k in ks {

@@ -57,7 +57,8 @@ pub(super) struct Reference {
     pub(super) before: Vec<Aabb>,
     /// Per BVH node of the template, the parts below it.
     pub(super) node_parts: Arc<Vec<PartMask>>,
-    pub(super) template_generation: u64,
+    /// The template topology ([`TriangleSet::topology`]) θ was posed over.
+    pub(super) template_topology: u64,
     /// What `env` was traced for: the environment hits stay valid while the camera and
     /// the environment do, from step to step.
     /// Holding the environment keeps its address from being reused by another.
@@ -190,7 +191,7 @@ pub(super) fn build_reference(
     // Their shadow segments, one slot per light (a light that adds nothing there keeps
     // an empty one), and what occludes them, in parallel: several rays per pixel.
     let stride = scene.lights.len().max(1);
-    let (dependent, set_ref) = (&r.shadow_dependent, set);
+    let dependent = &r.shadow_dependent;
     r.shadow_segments
         .resize(dependent.len() * stride, NO_SEGMENT);
     r.shadow_occlusion.resize(dependent.len(), 0);
@@ -203,16 +204,14 @@ pub(super) fn build_reference(
             let (i, j) = (k % camera.width, k / camera.width);
             let dir = camera.ray_direction(i, j);
             let p = ctx.origin + dir * t;
-            let nrm = PixelTracer::facing_normal(set_ref, slot as usize, dir);
-            segments.fill(NO_SEGMENT);
-            *occlusion = 0;
+            let nrm = PixelTracer::facing_normal(set, slot as usize, dir);
             for_each_shadow_segment(&scene.lights, p, nrm, |li, o, l, tmax| {
                 segments[li] = Ray::new(o, l, 0.0, tmax);
                 if cache_occlusion {
                     if scene.environment.occluded(o, l, tmax) {
                         *occlusion |= 1 << (2 * li);
                     }
-                    if set_ref.occluded(o, l, tmax) {
+                    if set.occluded(o, l, tmax) {
                         *occlusion |= 1 << (2 * li + 1);
                     }
                 }
