@@ -7,10 +7,10 @@ pub struct CentroidY;
 
 fn centroid(input: &FeatureInput, coord: impl Fn((u32, u32)) -> u32, side: u32) -> FeatureOutput {
     let (mut sum, mut n) = (0f64, 0u64);
-    for p in input.perceived() {
-        sum += coord(p) as f64 + 0.5;
+    input.for_each_perceived(|x, y| {
+        sum += coord((x, y)) as f64 + 0.5;
         n += 1;
-    }
+    });
     let value = if n == 0 {
         0.0
     } else {

@@ -9,7 +9,7 @@ impl Feature for Coverage {
     }
 
     fn evaluate(&self, input: &FeatureInput) -> FeatureOutput {
-        let n = input.perceived().count() as u64;
+        let n = input.perceived_count();
         FeatureOutput {
             value: n as f64 / input.pixel_count() as f64,
             perceived_pixels: n,

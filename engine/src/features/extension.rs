@@ -8,12 +8,12 @@ pub struct VExtension;
 /// Extent of one coordinate over the perceived pixels, and their count.
 fn extent(input: &FeatureInput, coord: impl Fn((u32, u32)) -> u32) -> (u64, u64) {
     let (mut lo, mut hi, mut n) = (u32::MAX, 0u32, 0u64);
-    for p in input.perceived() {
-        let c = coord(p);
+    input.for_each_perceived(|x, y| {
+        let c = coord((x, y));
         lo = lo.min(c);
         hi = hi.max(c);
         n += 1;
-    }
+    });
     if n == 0 {
         (0, 0)
     } else {

@@ -70,26 +70,42 @@ pub struct FeatureInput<'a> {
 }
 
 impl FeatureInput<'_> {
-    /// Iterates `(x, y)` of the perceived pixels `M(P)`.
-    pub fn perceived(&self) -> impl Iterator<Item = (u32, u32)> + '_ {
-        let (w, win) = (self.samples.width, self.window);
-        (win.y0..win.y1).flat_map(move |y| {
-            let row = (y * w) as usize;
-            let (lit, part) = (
-                &self.samples.lit[row..row + w as usize],
-                &self.samples.part[row..row + w as usize],
-            );
-            (win.x0..win.x1)
-                .filter(move |&x| lit[x as usize] && self.mask.contains(part[x as usize]))
-                .map(move |x| (x, y))
-        })
+    /// Calls `f(x, y)` for each perceived pixel of `M(P)`, row after row (the order
+    /// sums over them are taken in). A loop over row slices rather than an iterator
+    /// chain: a step evaluates features once per move.
+    #[inline]
+    pub fn for_each_perceived(&self, mut f: impl FnMut(u32, u32)) {
+        let (w, win) = (self.samples.width as usize, self.window);
+        let (x0, x1) = (win.x0 as usize, (win.x1 as usize).max(win.x0 as usize));
+        for y in win.y0..win.y1 {
+            let row = y as usize * w;
+            let lit = &self.samples.lit[row + x0..row + x1];
+            let part = &self.samples.part[row + x0..row + x1];
+            for (i, (&l, &p)) in lit.iter().zip(part).enumerate() {
+                if l && self.mask.contains(p) {
+                    f((x0 + i) as u32, y);
+                }
+            }
+        }
     }
 
-    /// `(x, y, index)` of every pixel of the window.
-    pub fn pixels(&self) -> impl Iterator<Item = (u32, u32, usize)> + '_ {
-        let (w, win) = (self.samples.width, self.window);
-        (win.y0..win.y1)
-            .flat_map(move |y| (win.x0..win.x1).map(move |x| (x, y, (y * w + x) as usize)))
+    /// `|M(P)|`.
+    pub fn perceived_count(&self) -> u64 {
+        let mut n = 0;
+        self.for_each_perceived(|_, _| n += 1);
+        n
+    }
+
+    /// Calls `f(index)` for every pixel of the window, row after row.
+    #[inline]
+    pub fn for_each_pixel(&self, mut f: impl FnMut(usize)) {
+        let (w, win) = (self.samples.width as usize, self.window);
+        let (x0, x1) = (win.x0 as usize, (win.x1 as usize).max(win.x0 as usize));
+        for y in win.y0 as usize..win.y1 as usize {
+            for k in y * w + x0..y * w + x1 {
+                f(k);
+            }
+        }
     }
 
     pub fn pixel_count(&self) -> u64 {

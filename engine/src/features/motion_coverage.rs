@@ -12,12 +12,12 @@ impl Feature for MotionCoverage {
     fn evaluate(&self, input: &FeatureInput) -> FeatureOutput {
         let s = input.samples;
         let (mut changed, mut now) = (0u64, 0u64);
-        for (_, _, k) in input.pixels() {
+        input.for_each_pixel(|k| {
             let cur = s.perceived(k, input.mask);
             let prev = input.previous.is_some_and(|p| input.mask.contains(p[k]));
             now += cur as u64;
             changed += (cur != prev) as u64;
-        }
+        });
         FeatureOutput {
             value: changed as f64 / input.pixel_count() as f64,
             perceived_pixels: now,

@@ -17,8 +17,9 @@ impl Feature for Visibility {
         let unoccluded = input
             .unoccluded
             .expect("visibility needs the unoccluded pixels");
-        let n = input.perceived().count() as u64;
-        let d = input.pixels().filter(|&(_, _, k)| unoccluded[k]).count() as u64;
+        let n = input.perceived_count();
+        let mut d = 0u64;
+        input.for_each_pixel(|k| d += unoccluded[k] as u64);
         // With triangles shared by both traces a perceived pixel is always unoccluded;
         // the min guards the ratio against ties on silhouette pixels.
         let value = if d == 0 {
