@@ -441,6 +441,7 @@ impl StepEvaluator {
                     &mv,
                     &mut out.values,
                     Some(&mut out.pixels),
+                    true,
                 );
                 s.return_geometry(&mut self.reference);
                 s.omega.copy_from_slice(&self.key.omega);
@@ -577,12 +578,14 @@ impl StepEvaluator {
                 let r = perturb::perturb(plan, &self.reference, &mut s, req, k, sign, out);
                 total = combine(total, r);
             }
+            s.settle(plan, &self.reference);
             s.return_geometry(&mut self.reference);
             total
         } else {
             let scratch = &self.scratch;
             let reference = &self.reference;
-            self.outputs
+            let tally = self
+                .outputs
                 .par_chunks_mut(q.max(1))
                 .enumerate()
                 .map(|(j, out)| {
@@ -596,7 +599,14 @@ impl StepEvaluator {
                     let (k, sign) = (j / 2, if j % 2 == 0 { 1.0 } else { -1.0 });
                     perturb::perturb(plan, reference, &mut s, req, k, sign, out)
                 })
-                .reduce(Tally::default, combine)
+                .reduce(Tally::default, combine);
+            // Each copy is θ's again for the next step's incremental sync.
+            for s in scratch {
+                s.lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .settle(plan, reference);
+            }
+            tally
         };
         req.cancel.check()?;
         values.times.perturbations = times;

@@ -56,6 +56,10 @@ pub(super) struct Scratch {
     /// Whether `set` and `vertices` hold the reference's own geometry, lent by
     /// [`Scratch::borrow_geometry`] (no copy; moves are undone from the saved values).
     borrowed: bool,
+    /// The unit whose move's geometry is still in place: a perturbation leaves it for
+    /// the next, which overwrites the same vertices, triangles and nodes when its
+    /// footprint is the same (a unit's −h after its +h). [`Scratch::settle`] undoes it.
+    pending: Option<usize>,
 }
 
 impl Scratch {
@@ -110,7 +114,10 @@ impl Scratch {
         }
         // Synced with the previous reference, which this one was written over: only the
         // slots the re-pose rewrote (and the boxes) differ.
-        let incremental = previous != 0
+        // A move left in place (a step that ended without settling, after a panic) makes
+        // the copy differ from the last reference beyond its rewritten slots.
+        let incremental = self.pending.take().is_none()
+            && previous != 0
             && previous + 1 == generation
             && self.template_topology == reference.template_topology
             && self.set.tris.len() == posed.set.tris.len()
@@ -141,11 +148,26 @@ impl Scratch {
         std::mem::swap(&mut self.set, &mut posed.set);
         std::mem::swap(&mut self.vertices, &mut posed.vertices);
         self.borrowed = true;
+        self.pending = None;
         self.saved_valid = false;
+    }
+
+    /// Undoes the geometry of the move still in place, if any (before a move of another
+    /// footprint, and before the step ends: the reference, or this copy of it, must be
+    /// θ's again).
+    pub(super) fn settle(&mut self, plan: &StepPlan, reference: &Reference) {
+        if let Some(k) = self.pending.take() {
+            let posed = reference.posed.as_ref().expect("reference built");
+            restore_geometry(posed, &plan.footprints[k], self);
+        }
     }
 
     /// Gives the geometry [`Scratch::borrow_geometry`] lent back to the reference.
     pub(super) fn return_geometry(&mut self, reference: &mut Reference) {
+        debug_assert!(
+            self.pending.is_none(),
+            "a move's geometry is still in place"
+        );
         if !self.borrowed {
             return;
         }
@@ -166,7 +188,9 @@ pub(super) struct Move<'a> {
     pub(super) before_masked: &'a [Aabb],
 }
 
-/// Evaluates θ + sign·h·e_k into `out` (one value per query) and restores the scratch.
+/// Evaluates θ + sign·h·e_k into `out` (one value per query) and restores the
+/// scratch's pixels; its geometry stays moved until the next move of another footprint
+/// or [`Scratch::settle`].
 #[allow(clippy::too_many_arguments)]
 pub(super) fn perturb(
     plan: &StepPlan,
@@ -179,12 +203,20 @@ pub(super) fn perturb(
 ) -> Tally {
     let h = req.unit_h.map_or(req.h, |hs| hs[k]);
     s.omega[k] = req.omega[k] + sign * h;
+    let fp = &plan.footprints[k];
+    if let Some(p) = s.pending {
+        let other = &plan.footprints[p];
+        if other.joints != fp.joints || other.from != fp.from {
+            s.settle(plan, reference);
+        }
+    }
     let mv = Move {
-        fp: &plan.footprints[k],
+        fp,
         before: reference.before[k],
         before_masked: &reference.before_masked[k],
     };
-    let r = displace(reference, s, req, &mv, out, None);
+    let r = displace(reference, s, req, &mv, out, None, false);
+    s.pending = Some(k);
     s.omega[k] = req.omega[k];
     tracing::trace!(
         unit = %req.units[k].name,
@@ -198,8 +230,8 @@ pub(super) fn perturb(
 
 /// Evaluates the pose m ⊕ `s.omega`, which differs from the reference's ω only in
 /// units whose joints `mv.fp` covers, into `out` (one value per query) and, when given,
-/// `pixels` (each query's perceived pixels); restores the scratch (but not
-/// `s.omega`, the caller's).
+/// `pixels` (each query's perceived pixels); restores the scratch's pixels, and its
+/// geometry when `undo_geometry` (but not `s.omega`, the caller's).
 ///
 /// Each stage is a function of its own, kept out of line so that a profile
 /// (callgrind, perf) names it; a call per stage per move costs nothing measurable.
@@ -210,6 +242,7 @@ pub(super) fn displace(
     mv: &Move,
     out: &mut [f64],
     pixels: Option<&mut [u64]>,
+    undo_geometry: bool,
 ) -> Tally {
     let fp = mv.fp;
     let posed = reference.posed.as_ref().expect("reference built");
@@ -245,7 +278,10 @@ pub(super) fn displace(
     );
     times.features_ms = ms(t4);
 
-    restore(reference, posed, fp, s);
+    restore_pixels(reference, s);
+    if undo_geometry {
+        restore_geometry(posed, fp, s);
+    }
     times.total_ms = ms(t0);
     (times, stats, retraced)
 }
@@ -338,9 +374,21 @@ fn rewrite_triangles(
         };
         let b = tri.aabb();
         after = after.union(&b);
-        for ((mask, _), a) in reference.unoccluded.iter().zip(s.after_masked.iter_mut()) {
-            if mask.contains(s.set.part[slot as usize]) {
-                *a = a.union(&b);
+        match reference.slot_masks.get(slot as usize) {
+            Some(&bits) => {
+                let mut bits = bits;
+                while bits != 0 {
+                    let a = &mut s.after_masked[bits.trailing_zeros() as usize];
+                    *a = a.union(&b);
+                    bits &= bits - 1;
+                }
+            }
+            None => {
+                for ((mask, _), a) in reference.unoccluded.iter().zip(s.after_masked.iter_mut()) {
+                    if mask.contains(s.set.part[slot as usize]) {
+                        *a = a.union(&b);
+                    }
+                }
             }
         }
         s.set.tris[slot as usize] = tri;
@@ -568,9 +616,9 @@ fn features(
     }
 }
 
-/// Restores the scratch to the reference.
+/// Restores the scratch's pixels to the reference's.
 #[inline(never)]
-fn restore(reference: &Reference, posed: &PosedCharacter, fp: &Footprint, s: &mut Scratch) {
+fn restore_pixels(reference: &Reference, s: &mut Scratch) {
     for &idx in &s.patched {
         s.samples.part[idx as usize] = reference.samples.part[idx as usize];
         s.samples.lit[idx as usize] = reference.samples.lit[idx as usize];
@@ -578,6 +626,12 @@ fn restore(reference: &Reference, posed: &PosedCharacter, fp: &Footprint, s: &mu
     for &(m, idx) in &s.iso_patched {
         s.unoccluded[m as usize][idx as usize] = reference.unoccluded[m as usize].1[idx as usize];
     }
+}
+
+/// Restores the scratch's pose and geometry (`fp`'s) to the reference's, from the
+/// values [`save_footprint`] kept.
+#[inline(never)]
+fn restore_geometry(posed: &PosedCharacter, fp: &Footprint, s: &mut Scratch) {
     for (&(slot, _), t) in fp.triangles.iter().zip(&s.saved_tris) {
         s.set.tris[slot as usize] = *t;
     }

@@ -53,6 +53,9 @@ pub(super) struct Reference {
     pub(super) shadow_segments: Vec<Ray>,
     /// Per distinct visibility mask, its unoccluded pixels.
     pub(super) unoccluded: Vec<(PartMask, Vec<bool>)>,
+    /// Per BVH slot, bit m set when the triangle's part is in `unoccluded[m]`'s mask
+    /// (empty without visibility masks or with more than 32).
+    pub(super) slot_masks: Vec<u32>,
     /// Per unit, its moved triangles' bounds at θ.
     pub(super) before: Vec<Aabb>,
     /// Per BVH node of the template, the parts below it.
@@ -231,6 +234,14 @@ pub(super) fn build_reference(
     r.unoccluded
         .resize_with(masks.len(), || (PartMask::default(), Vec::new()));
     r.unoccluded.truncate(masks.len());
+    r.slot_masks.clear();
+    if (1..=32).contains(&masks.len()) {
+        r.slot_masks.extend(set.part.iter().map(|&p| {
+            masks.iter().enumerate().fold(0u32, |bits, (m, mask)| {
+                bits | (mask.contains(p) as u32) << m
+            })
+        }));
+    }
     let node_parts = &r.node_parts;
     for (slot, mask) in r.unoccluded.iter_mut().zip(&masks) {
         slot.0 = *mask;
