@@ -13,8 +13,9 @@
 //! Criterion then times the fast path at W = 22, V = 4.
 //!
 //! `VISWARP_BENCH_QUICK=1` runs fewer repetitions (for a smoke run).
-//! `VISWARP_CONTROL_STEP_PROFILE=128` runs only 20 frames of W = 22, V = 4 at 128² (for
-//! `perf` or callgrind); `=128-shadowed` the same with τ = 0.12.
+//! `VISWARP_CONTROL_STEP_PROFILE=128` runs only 20 frames of W = 22, V = 4 at 128², after
+//! one that builds the template (for `perf` or callgrind); `=128-shadowed` the same with
+//! τ = 0.12.
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use glam::Vec3;
 use rayon::prelude::*;
@@ -270,6 +271,8 @@ fn control_step(c: &mut Criterion) {
             .expect("VISWARP_CONTROL_STEP_PROFILE=<side>[-shadowed]");
         let mut s = session(scene, 22, 4, false);
         let cam = camera(side);
+        // The first frame builds the template BVH and the plan: not a steady frame.
+        s.frame(scene, &m, &cam).unwrap();
         let t = Instant::now();
         let n = profile_frames(&mut s, scene, &m, &cam);
         println!(

@@ -2,6 +2,7 @@
 use super::AlbedoTexture;
 use glam::{Vec2, Vec3A};
 use obvhs::{
+    aabb::Aabb,
     bvh2::{builder::build_bvh2_from_tris, node::Bvh2Node, Bvh2},
     ray::{Ray, RayHit},
     triangle::Triangle,
@@ -44,6 +45,12 @@ impl PartMask {
     #[inline]
     pub fn intersects(&self, other: &PartMask) -> bool {
         (0..4).any(|k| self.0[k] & other.0[k] != 0)
+    }
+
+    /// Whether every part of this set is in `other`.
+    #[inline]
+    pub fn is_subset(&self, other: &PartMask) -> bool {
+        (0..4).all(|k| self.0[k] & !other.0[k] == 0)
     }
 
     /// Both sets' parts.
@@ -737,6 +744,44 @@ impl TriangleSet {
                 })
             }
         }
+    }
+
+    /// The bounds of the triangles whose part is in `mask` ([`Aabb::INVALID`] for none).
+    /// `node_parts` ([`TriangleSet::node_parts`] of this topology) lets whole subtrees
+    /// of the mask's parts, or of none of them, be taken from their boxes; with another
+    /// length every triangle is visited.
+    pub fn bounds_of_parts(&self, mask: &PartMask, node_parts: &[PartMask]) -> Aabb {
+        let slots = |range: std::ops::Range<usize>| {
+            range
+                .filter(|&k| mask.contains(self.part[k]))
+                .fold(Aabb::INVALID, |b, k| b.union(&self.tris[k].aabb()))
+        };
+        let Some(bvh) = self
+            .bvh
+            .as_ref()
+            .filter(|b| b.nodes.len() == node_parts.len())
+        else {
+            return slots(0..self.tris.len());
+        };
+        let mut out = Aabb::INVALID;
+        let mut stack = vec![0usize];
+        while let Some(i) = stack.pop() {
+            let (node, parts) = (&bvh.nodes[i], &node_parts[i]);
+            if !parts.intersects(mask) {
+                continue;
+            }
+            if parts.is_subset(mask) {
+                // A refit box is exactly the union of its triangles' boxes.
+                out = out.union(node.aabb());
+            } else if node.is_leaf() {
+                let a = node.first_index as usize;
+                out = out.union(&slots(a..a + node.prim_count as usize));
+            } else {
+                stack.push(node.first_index as usize);
+                stack.push(node.first_index as usize + 1);
+            }
+        }
+        out
     }
 
     /// Per BVH node, the parts of the triangles below it (depends only on the BVH's

@@ -48,7 +48,7 @@ mod plan;
 mod reference;
 
 use perturb::{Move, Scratch};
-use reference::{build_reference, Reference};
+use reference::{build_reference, prepare_moves, Reference};
 
 use plan::Footprint;
 pub use plan::StepPlan;
@@ -396,6 +396,7 @@ impl StepEvaluator {
             }
             let small = 2 * self.union.triangles.len() <= plan.slot_count();
             if small || rayon::current_num_threads() == 1 {
+                prepare_moves(&mut self.reference, plan, req);
                 let reference = &self.reference;
                 let before = self
                     .changed
@@ -538,14 +539,13 @@ impl StepEvaluator {
         let plan = &**self.plan.as_ref().expect("just built");
         self.reference.node_parts = template.node_parts.clone();
         self.reference.template_topology = template.topology();
-        values.times.reference = build_reference(
-            &mut self.reference,
-            plan,
-            req,
-            posed,
-            pose_times,
-            &mut values,
-        );
+        values.times.reference =
+            build_reference(&mut self.reference, req, posed, pose_times, &mut values);
+        if perturbations && !req.cancel.is_cancelled() {
+            let prepare_ms = prepare_moves(&mut self.reference, plan, req);
+            values.times.reference.trace_ms += prepare_ms;
+            values.times.reference.total_ms += prepare_ms;
+        }
         // A cancelled trace left the reference incomplete: no probe may start from it.
         if req.cancel.is_cancelled() {
             self.key.scene = 0;

@@ -11,7 +11,7 @@ use crate::trace::{
     for_each_shadow_segment, lit_with_bounds, Camera, PartMask, PixelTracer, PixelWindow,
     SampleBuffer, Shading, TriangleSet, NO_HIT,
 };
-use glam::Vec3A;
+use glam::{Vec3, Vec3A};
 use obvhs::{aabb::Aabb, ray::Ray};
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -73,13 +73,17 @@ pub(super) struct Reference {
     pub(super) before_masked: Vec<Vec<Aabb>>,
     /// The features of θ (`StepValues::center`).
     pub(super) center: Vec<crate::features::FeatureOutput>,
+    /// Whether the caches only moves read (shadow-dependent pixels and their segments,
+    /// slot masks, each unit's bounds at θ) are this reference's: a pose that is only
+    /// measured (a line-search probe) never fills them ([`prepare_moves`]).
+    pub(super) moves_ready: bool,
 }
 
-/// Poses θ in full, traces its window and fills the per-pixel caches; writes the
-/// features of θ into `values.center`.
+/// Traces posed θ over its window (hits, samples, unoccluded pixels) and writes the
+/// features of θ into `values.center`; the caches only moves read wait for
+/// [`prepare_moves`].
 pub(super) fn build_reference(
     r: &mut Reference,
-    plan: &StepPlan,
     req: &StepRequest,
     posed: PosedCharacter,
     pose_times: crate::scene::PoseTimes,
@@ -147,9 +151,103 @@ pub(super) fn build_reference(
         .reduce(|| (0, 0), |a, b| (a.0 + b.0, a.1 + b.1));
     values.stats.primary_rays += primary;
     values.stats.shadow_rays += shadow;
+    // Unoccluded pixels per distinct visibility mask.
+    let mut masks: Vec<PartMask> = Vec::new();
+    for q in req.queries {
+        let f = feature_for(q.kind).expect("validated");
+        if f.needs_unoccluded() && !masks.contains(&q.mask) {
+            masks.push(q.mask);
+        }
+    }
+    r.unoccluded
+        .resize_with(masks.len(), || (PartMask::default(), Vec::new()));
+    r.unoccluded.truncate(masks.len());
+    let node_parts = &r.node_parts;
+    for (slot, mask) in r.unoccluded.iter_mut().zip(&masks) {
+        slot.0 = *mask;
+        slot.1.clear();
+        slot.1.resize(n, false);
+        // A ray outside the mask's own bounds meets none of its triangles.
+        let b = set.bounds_of_parts(mask, node_parts);
+        let within = PixelWindow::of_box(Vec3::from(b.min), Vec3::from(b.max), camera);
+        let within = PixelWindow {
+            x0: within.x0.max(window.x0),
+            x1: within.x1.min(window.x1),
+            y0: within.y0.max(window.y0),
+            y1: within.y1.min(window.y1),
+        };
+        slot.1.par_chunks_mut(w).enumerate().for_each(|(j, row)| {
+            if (j as u32) < within.y0 || (j as u32) >= within.y1 {
+                return;
+            }
+            for i in within.x0..within.x1 {
+                let dir = camera.ray_direction(i, j as u32);
+                row[i as usize] = set.hits_any_in_pruned(node_parts, ctx.origin, dir, mask);
+            }
+        });
+        values.stats.primary_rays += within.pixel_count();
+    }
+    let trace_ms = ms(t1);
+
+    let t2 = Instant::now();
+    r.feature_window = window.union(req.previous.map_or(PixelWindow::EMPTY, |p| {
+        PixelWindow::of_parts(p, camera.width)
+    }));
+    values.center = req
+        .queries
+        .iter()
+        .map(|q| {
+            feature_for(q.kind)
+                .expect("validated")
+                .evaluate(&FeatureInput {
+                    samples: &r.samples,
+                    mask: &q.mask,
+                    unoccluded: r
+                        .unoccluded
+                        .iter()
+                        .find(|(m, _)| *m == q.mask)
+                        .map(|(_, b)| &b[..]),
+                    previous: req.previous,
+                    window: r.feature_window,
+                })
+        })
+        .collect();
+    let features_ms = ms(t2);
+    r.center.clone_from(&values.center);
+    r.moves_ready = false;
+    r.posed = Some(posed);
+    StageTimes {
+        pose_ms: pose_times.fk_ms,
+        skin_ms: pose_times.skin_ms,
+        bvh_ms: pose_times.bvh_ms,
+        trace_ms,
+        features_ms,
+        total_ms: ms(t0) + pose_times.fk_ms + pose_times.skin_ms + pose_times.bvh_ms,
+    }
+}
+
+/// Fills the caches only moves read (once per reference): the shadow-dependent pixels
+/// with their shadow segments and what occludes them, each slot's visibility masks, and
+/// each unit's moved bounds at θ, overall and per visibility mask. `plan` is bound to
+/// the reference's template.
+/// Returns the milliseconds it took.
+pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepRequest) -> f64 {
+    if r.moves_ready {
+        return 0.0;
+    }
+    let t0 = Instant::now();
+    let scene = req.scene;
+    let camera = req.camera;
+    let ctx = Ctx {
+        scene,
+        origin: Vec3A::from(camera.position),
+    };
+    let w = camera.width as usize;
+    let window = r.window;
     // Which pixels' decisions an occluder could change: those that cast shadow rays.
     // Re-deciding is cheap next to tracing, so find them again rather than storing
     // counts per pixel during the parallel pass.
+    let set = &r.posed.as_ref().expect("reference built").set;
     r.shadow_dependent.clear();
     r.shadow_occlusion.clear();
     r.shadow_segments.clear();
@@ -223,17 +321,8 @@ pub(super) fn build_reference(
     if !cache_occlusion {
         r.shadow_occlusion.clear();
     }
-    // Unoccluded pixels per distinct visibility mask.
-    let mut masks: Vec<PartMask> = Vec::new();
-    for q in req.queries {
-        let f = feature_for(q.kind).expect("validated");
-        if f.needs_unoccluded() && !masks.contains(&q.mask) {
-            masks.push(q.mask);
-        }
-    }
-    r.unoccluded
-        .resize_with(masks.len(), || (PartMask::default(), Vec::new()));
-    r.unoccluded.truncate(masks.len());
+    let set = &r.posed.as_ref().expect("reference built").set;
+    let masks: Vec<PartMask> = r.unoccluded.iter().map(|(m, _)| *m).collect();
     r.slot_masks.clear();
     if (1..=32).contains(&masks.len()) {
         r.slot_masks.extend(set.part.iter().map(|&p| {
@@ -242,55 +331,26 @@ pub(super) fn build_reference(
             })
         }));
     }
-    let node_parts = &r.node_parts;
-    for (slot, mask) in r.unoccluded.iter_mut().zip(&masks) {
-        slot.0 = *mask;
-        slot.1.clear();
-        slot.1.resize(n, false);
-        slot.1.par_chunks_mut(w).enumerate().for_each(|(j, row)| {
-            if (j as u32) < window.y0 || (j as u32) >= window.y1 {
-                return;
-            }
-            for i in window.x0..window.x1 {
-                let dir = camera.ray_direction(i, j as u32);
-                row[i as usize] = set.hits_any_in_pruned(node_parts, ctx.origin, dir, mask);
-            }
-        });
-        values.stats.primary_rays += window.pixel_count();
-    }
-    let trace_ms = ms(t1);
-
-    let t2 = Instant::now();
-    r.feature_window = window.union(req.previous.map_or(PixelWindow::EMPTY, |p| {
-        PixelWindow::of_parts(p, camera.width)
-    }));
-    values.center = req
-        .queries
-        .iter()
-        .map(|q| {
-            feature_for(q.kind)
-                .expect("validated")
-                .evaluate(&FeatureInput {
-                    samples: &r.samples,
-                    mask: &q.mask,
-                    unoccluded: r
-                        .unoccluded
-                        .iter()
-                        .find(|(m, _)| *m == q.mask)
-                        .map(|(_, b)| &b[..]),
-                    previous: req.previous,
-                    window: r.feature_window,
-                })
-        })
-        .collect();
-    let features_ms = ms(t2);
-    r.center.clone_from(&values.center);
     // Each unit's moved bounds at θ, overall and per visibility mask (one pass each).
     let masks = &r.unoccluded;
-    let (before, before_masked): (Vec<Aabb>, Vec<Vec<Aabb>>) = plan
+    // A footprint is a function of its joints: units on the same joints (a unit's axes)
+    // share their bounds.
+    let first_of: Vec<usize> = (0..plan.footprints.len())
+        .map(|k| {
+            let joints = &plan.footprints[k].joints;
+            (0..k)
+                .find(|&e| plan.footprints[e].joints == *joints)
+                .unwrap_or(k)
+        })
+        .collect();
+    let (mut before, mut before_masked): (Vec<Aabb>, Vec<Vec<Aabb>>) = plan
         .footprints
         .par_iter()
-        .map(|fp| {
+        .enumerate()
+        .map(|(k, fp)| {
+            if first_of[k] != k {
+                return (Aabb::INVALID, Vec::new());
+            }
             let mut all = Aabb::INVALID;
             let mut masked = vec![Aabb::INVALID; masks.len()];
             for &(slot, _) in &fp.triangles {
@@ -305,15 +365,14 @@ pub(super) fn build_reference(
             (all, masked.into_iter().map(inflated).collect())
         })
         .unzip();
+    for (k, &e) in first_of.iter().enumerate() {
+        if e != k {
+            before[k] = before[e];
+            before_masked[k] = before_masked[e].clone();
+        }
+    }
     r.before = before;
     r.before_masked = before_masked;
-    r.posed = Some(posed);
-    StageTimes {
-        pose_ms: pose_times.fk_ms,
-        skin_ms: pose_times.skin_ms,
-        bvh_ms: pose_times.bvh_ms,
-        trace_ms,
-        features_ms,
-        total_ms: ms(t0) + pose_times.fk_ms + pose_times.skin_ms + pose_times.bvh_ms,
-    }
+    r.moves_ready = true;
+    ms(t0)
 }
