@@ -11,7 +11,6 @@ use crate::rig::{local_to_model, skin_positions_of, skin_vertex_of, PoseRef};
 use crate::trace::{PartId, RefitScratch, TriangleSet, TriangleSetBuilder};
 use glam::{Mat4, Vec3};
 use obvhs::BvhBuildParams;
-use rayon::prelude::*;
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -170,9 +169,10 @@ pub(super) fn pose_character(
     }
     let mut vertices = Vec::with_capacity(parts.character.meshes.len());
     let mut morphed = Vec::new();
-    // Per mesh over `dest`, which vertices this pose rewrote (`None`: every one).
-    let mut rewrites: Vec<Option<Vec<bool>>> = Vec::new();
     let mut k = 0;
+    let mut rewritten = Vec::new();
+    // BVH slots rewritten by a partial re-pose (only their leaves are refit).
+    let mut slots: Vec<u32> = Vec::new();
     for (mi, mesh) in parts.character.meshes.iter().enumerate() {
         let moved = mesh
             .morph
@@ -180,28 +180,61 @@ pub(super) fn pose_character(
             .and_then(|m| m.apply(mesh.base_positions(), pose.morph));
         let bind = moved.as_deref().unwrap_or(mesh.base_positions());
         // Morphed meshes are posed whole: their bind positions change with the weights.
-        let partial = changed
-            .as_ref()
-            .filter(|_| mesh.morph.is_none() && dest.is_some());
+        let partial = changed.as_ref().filter(|_| mesh.morph.is_none());
+        let first = k;
         let mut world = match old_vertices.get_mut(mi) {
             // Reused either way: a whole pose overwrites every vertex.
             Some(v) if v.len() == mesh.vertex_count() => std::mem::take(v),
             _ => vec![Vec3::ZERO; mesh.vertex_count()],
         };
-        match partial {
-            Some(ch) => rewrites.push(Some(repose_vertices(
-                mesh, bind, &model, &skin, ch, &mut world,
-            ))),
-            None => {
-                pose_vertices(mesh, bind, &model, &skin, &mut world);
-                rewrites.push(None);
+        if let (Some(ch), Some(d)) = (partial, dest.as_mut()) {
+            rewritten.clear();
+            rewritten.resize(mesh.vertex_count(), false);
+            match &mesh.bind {
+                MeshBind::Skinned(s) => {
+                    for (v, (js, ws)) in s.joints.iter().zip(&s.weights).enumerate() {
+                        if (0..4).any(|i| ws[i] != 0.0 && ch[js[i] as usize]) {
+                            world[v] = skin_vertex_of(s, bind[v], &skin, v);
+                            rewritten[v] = true;
+                        }
+                    }
+                }
+                MeshBind::Rigid { joint, .. } => {
+                    if ch[*joint] {
+                        for (o, p) in world.iter_mut().zip(bind) {
+                            *o = model[*joint].transform_point3(*p);
+                        }
+                        rewritten.fill(true);
+                    }
+                }
+            }
+            for (t, tri) in mesh.triangles.iter().enumerate() {
+                if tri.iter().any(|&v| rewritten[v as usize]) {
+                    let slot = slot_of[first + t];
+                    d.tris[slot as usize] = triangle_over(&world, tri);
+                    slots.push(slot);
+                }
+            }
+            k += mesh.triangles.len();
+            vertices.push(world);
+            continue;
+        }
+        match &mesh.bind {
+            MeshBind::Skinned(s) => skin_positions_of(s, bind, &skin, &mut world),
+            MeshBind::Rigid { joint, .. } => {
+                for (o, p) in world.iter_mut().zip(bind) {
+                    *o = model[*joint].transform_point3(*p);
+                }
             }
         }
         if let Some(m) = moved {
             morphed.push((mi, m));
         }
-        if dest.is_none() {
-            let first = k;
+        if let Some(d) = dest.as_mut() {
+            for (t, tri) in mesh.triangles.iter().enumerate() {
+                d.tris[slot_of[first + t] as usize] = triangle_over(&world, tri);
+            }
+        } else {
             push_triangles(
                 &mut out,
                 &world,
@@ -214,11 +247,6 @@ pub(super) fn pose_character(
         k += mesh.triangles.len();
         vertices.push(world);
     }
-    // BVH slots rewritten by a partial re-pose (only their leaves are refit).
-    let mut slots: Vec<u32> = match dest.as_mut() {
-        Some(d) => write_mesh_triangles(d, parts.character, &vertices, &rewrites),
-        None => Vec::new(),
-    };
     for (prop, &pid) in parts.props.iter().zip(parts.prop_part) {
         let xf = prop.transform(&model);
         if changed.as_ref().is_some_and(|ch| !ch[prop.joint]) {
@@ -268,121 +296,4 @@ pub(super) fn pose_character(
             bvh_ms: ms(t2),
         },
     )
-}
-
-/// Vertices per parallel chunk of posing (a few chunks per character, each worth a
-/// task).
-const POSE_CHUNK: usize = 2048;
-
-/// Every vertex of `mesh` (bind positions `bind`) posed into `world`.
-fn pose_vertices(
-    mesh: &CharacterMesh,
-    bind: &[Vec3],
-    model: &[Mat4],
-    skin: &[Mat4],
-    world: &mut [Vec3],
-) {
-    match &mesh.bind {
-        MeshBind::Skinned(s) => skin_positions_of(s, bind, skin, world),
-        MeshBind::Rigid { joint, .. } => {
-            let m = model[*joint];
-            world
-                .par_chunks_mut(POSE_CHUNK)
-                .zip(bind.par_chunks(POSE_CHUNK))
-                .for_each(|(o, p)| {
-                    for (o, p) in o.iter_mut().zip(p) {
-                        *o = m.transform_point3(*p);
-                    }
-                });
-        }
-    }
-}
-
-/// The vertices of `mesh` an influence whose joint `changed` marks moves, re-posed
-/// into `world` (the rest keep the earlier pose's positions, which re-posing would give
-/// bit for bit); returns which were.
-fn repose_vertices(
-    mesh: &CharacterMesh,
-    bind: &[Vec3],
-    model: &[Mat4],
-    skin: &[Mat4],
-    changed: &[bool],
-    world: &mut [Vec3],
-) -> Vec<bool> {
-    let mut rewritten = vec![false; mesh.vertex_count()];
-    match &mesh.bind {
-        MeshBind::Skinned(s) => {
-            world
-                .par_chunks_mut(POSE_CHUNK)
-                .zip(rewritten.par_chunks_mut(POSE_CHUNK))
-                .enumerate()
-                .for_each(|(c, (world, rewritten))| {
-                    for (i, (o, r)) in world.iter_mut().zip(rewritten).enumerate() {
-                        let v = c * POSE_CHUNK + i;
-                        let (js, ws) = (&s.joints[v], &s.weights[v]);
-                        if (0..4).any(|i| ws[i] != 0.0 && changed[js[i] as usize]) {
-                            *o = skin_vertex_of(s, bind[v], skin, v);
-                            *r = true;
-                        }
-                    }
-                });
-        }
-        MeshBind::Rigid { joint, .. } => {
-            if changed[*joint] {
-                pose_vertices(mesh, bind, model, skin, world);
-                rewritten.fill(true);
-            }
-        }
-    }
-    rewritten
-}
-
-/// Writes the triangles of `character`'s meshes over `vertices` into their slots of
-/// `dest` (a refit of the template), in parallel over slots: every triangle of a mesh
-/// whose `rewrites` entry is `None`, else those with a rewritten corner. Returns the
-/// slots written of meshes with an entry (a partial re-pose refits only their leaves).
-fn write_mesh_triangles(
-    dest: &mut TriangleSet,
-    character: &CharacterModel,
-    vertices: &[Vec<Vec3>],
-    rewrites: &[Option<Vec<bool>>],
-) -> Vec<u32> {
-    // The input index of each mesh's first triangle (props follow the meshes).
-    let mut firsts = Vec::with_capacity(character.meshes.len() + 1);
-    let mut n = 0usize;
-    for m in &character.meshes {
-        firsts.push(n);
-        n += m.triangles.len();
-    }
-    firsts.push(n);
-    let order = dest.order.clone();
-    let written: Vec<Vec<u32>> = dest
-        .tris
-        .par_chunks_mut(POSE_CHUNK)
-        .enumerate()
-        .map(|(c, tris)| {
-            let mut written = Vec::new();
-            for (i, tri) in tris.iter_mut().enumerate() {
-                let slot = c * POSE_CHUNK + i;
-                let src = order[slot] as usize;
-                if src >= n {
-                    continue;
-                }
-                let mi = firsts.partition_point(|&f| f <= src) - 1;
-                let corners = &character.meshes[mi].triangles[src - firsts[mi]];
-                let world = &vertices[mi];
-                match &rewrites[mi] {
-                    None => *tri = triangle_over(world, corners),
-                    Some(r) => {
-                        if corners.iter().any(|&v| r[v as usize]) {
-                            *tri = triangle_over(world, corners);
-                            written.push(slot as u32);
-                        }
-                    }
-                }
-            }
-            written
-        })
-        .collect();
-    written.concat()
 }
