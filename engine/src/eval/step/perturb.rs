@@ -362,36 +362,36 @@ fn rewrite_triangles(
     s.after_masked.clear();
     s.after_masked
         .resize(reference.unoccluded.len(), Aabb::INVALID);
+    let (vertices, set, after_masked) = (&s.vertices, &mut s.set, &mut s.after_masked);
+    let slot_masks = &reference.slot_masks[..];
     for &(slot, corners) in &fp.triangles {
         let tri = match corners {
-            Corners::Mesh { mesh, tri } => triangle_over(
-                &s.vertices[mesh as usize],
-                &scene.character.meshes[mesh as usize].triangles[tri as usize],
-            ),
+            Corners::Mesh { mesh, corners } => triangle_over(&vertices[mesh as usize], &corners),
             Corners::Prop { prop, tri } => scene.props[prop as usize]
                 .model
                 .triangle(s.prop_xf[prop as usize], tri as usize),
         };
         let b = tri.aabb();
         after = after.union(&b);
-        match reference.slot_masks.get(slot as usize) {
+        match slot_masks.get(slot as usize) {
+            Some(&0) => {}
             Some(&bits) => {
                 let mut bits = bits;
                 while bits != 0 {
-                    let a = &mut s.after_masked[bits.trailing_zeros() as usize];
+                    let a = &mut after_masked[bits.trailing_zeros() as usize];
                     *a = a.union(&b);
                     bits &= bits - 1;
                 }
             }
             None => {
-                for ((mask, _), a) in reference.unoccluded.iter().zip(s.after_masked.iter_mut()) {
-                    if mask.contains(s.set.part[slot as usize]) {
+                for ((mask, _), a) in reference.unoccluded.iter().zip(after_masked.iter_mut()) {
+                    if mask.contains(set.part[slot as usize]) {
                         *a = a.union(&b);
                     }
                 }
             }
         }
-        s.set.tris[slot as usize] = tri;
+        set.tris[slot as usize] = tri;
     }
     for a in s.after_masked.iter_mut() {
         *a = inflated(*a);

@@ -5,10 +5,11 @@ use crate::scene::{MeshBind, Scene};
 use crate::trace::{BitSet, PartId, RefitPlan, RefitScratch, TriangleSet};
 use std::sync::Arc;
 
-/// Where a character triangle's corners come from.
+/// Where a character triangle's corners come from: a mesh's vertices (their indices
+/// kept here, so a move reads no mesh), or a prop's triangle.
 #[derive(Clone, Copy, Debug)]
 pub(super) enum Corners {
-    Mesh { mesh: u32, tri: u32 },
+    Mesh { mesh: u32, corners: [u32; 3] },
     Prop { prop: u32, tri: u32 },
 }
 
@@ -144,7 +145,7 @@ impl StepPlan {
                                 input + t as u32,
                                 Corners::Mesh {
                                     mesh: mi as u32,
-                                    tri: t as u32,
+                                    corners: *tri,
                                 },
                             ));
                         }
