@@ -1,24 +1,19 @@
 //! Mean pixel-centre coordinate of `M(P)`, normalised to [0, 1]: `(x + 0.5) / W`
 //! (resp. `(y + 0.5) / H`, y from the top); 0 when `M(P)` is empty, like every feature.
-use super::{Feature, FeatureInput, FeatureKind, FeatureOutput};
+use super::{Feature, FeatureKind, FeatureOutput, PixelTally};
 
 pub struct CentroidX;
 pub struct CentroidY;
 
-fn centroid(input: &FeatureInput, coord: impl Fn((u32, u32)) -> u32, side: u32) -> FeatureOutput {
-    let (mut sum, mut n) = (0f64, 0u64);
-    input.for_each_perceived(|x, y| {
-        sum += coord((x, y)) as f64 + 0.5;
-        n += 1;
-    });
-    let value = if n == 0 {
+fn centroid(t: &PixelTally, sum: f64, side: u32) -> FeatureOutput {
+    let value = if t.perceived == 0 {
         0.0
     } else {
-        sum / n as f64 / side as f64
+        sum / t.perceived as f64 / side as f64
     };
     FeatureOutput {
         value,
-        perceived_pixels: n,
+        perceived_pixels: t.perceived,
         unoccluded_pixels: 0,
     }
 }
@@ -28,8 +23,8 @@ impl Feature for CentroidX {
         FeatureKind::CentroidX
     }
 
-    fn evaluate(&self, input: &FeatureInput) -> FeatureOutput {
-        centroid(input, |p| p.0, input.samples.width)
+    fn from_tally(&self, t: &PixelTally, width: u32, _height: u32) -> FeatureOutput {
+        centroid(t, t.sum_x, width)
     }
 }
 
@@ -38,7 +33,7 @@ impl Feature for CentroidY {
         FeatureKind::CentroidY
     }
 
-    fn evaluate(&self, input: &FeatureInput) -> FeatureOutput {
-        centroid(input, |p| p.1, input.samples.height)
+    fn from_tally(&self, t: &PixelTally, _width: u32, height: u32) -> FeatureOutput {
+        centroid(t, t.sum_y, height)
     }
 }

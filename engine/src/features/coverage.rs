@@ -1,5 +1,5 @@
 //! `coverage = |M(P)| / (W·H)`.
-use super::{Feature, FeatureInput, FeatureKind, FeatureOutput};
+use super::{Feature, FeatureKind, FeatureOutput, PixelTally};
 
 pub struct Coverage;
 
@@ -8,11 +8,10 @@ impl Feature for Coverage {
         FeatureKind::Coverage
     }
 
-    fn evaluate(&self, input: &FeatureInput) -> FeatureOutput {
-        let n = input.perceived_count();
+    fn from_tally(&self, t: &PixelTally, width: u32, height: u32) -> FeatureOutput {
         FeatureOutput {
-            value: n as f64 / input.pixel_count() as f64,
-            perceived_pixels: n,
+            value: t.perceived as f64 / (width as u64 * height as u64) as f64,
+            perceived_pixels: t.perceived,
             unoccluded_pixels: 0,
         }
     }

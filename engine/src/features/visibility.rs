@@ -1,6 +1,6 @@
 //! `visibility = |M(P)| / |pixels of P alone, unlit|`, in [0, 1]; 0 when P projects to
 //! no pixel at all.
-use super::{Feature, FeatureInput, FeatureKind, FeatureOutput};
+use super::{Feature, FeatureKind, FeatureOutput, PixelTally};
 
 pub struct Visibility;
 
@@ -13,13 +13,8 @@ impl Feature for Visibility {
         true
     }
 
-    fn evaluate(&self, input: &FeatureInput) -> FeatureOutput {
-        let unoccluded = input
-            .unoccluded
-            .expect("visibility needs the unoccluded pixels");
-        let n = input.perceived_count();
-        let mut d = 0u64;
-        input.for_each_pixel(|k| d += unoccluded[k] as u64);
+    fn from_tally(&self, t: &PixelTally, _width: u32, _height: u32) -> FeatureOutput {
+        let (n, d) = (t.perceived, t.unoccluded);
         // With triangles shared by both traces a perceived pixel is always unoccluded;
         // the min guards the ratio against ties on silhouette pixels.
         let value = if d == 0 {

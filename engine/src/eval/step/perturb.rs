@@ -6,7 +6,7 @@ use super::plan::{Corners, Footprint, StepPlan};
 use super::reference::Reference;
 use super::StageTimes;
 use super::{inflated, Ctx, StepRequest, Tally};
-use crate::features::{feature_for, FeatureInput};
+use crate::features::{feature_for, PixelTally};
 use crate::ms;
 use crate::rig::{apply_units, local_to_model, skin_vertex_of, Transform};
 use crate::scene::{triangle_over, MeshBind, PosedCharacter};
@@ -38,6 +38,8 @@ pub(super) struct Scratch {
     pub(super) after_masked: Vec<Aabb>,
     pub(super) patched: Vec<u32>,
     pub(super) iso_patched: Vec<(u32, u32)>,
+    /// A query's tally while a move updates it.
+    pub(super) tally: PixelTally,
     /// Per pixel, the perturbation that last re-traced it (1-based; 0 = none).
     pub(super) stamp: Vec<u32>,
     pub(super) token: u32,
@@ -263,19 +265,11 @@ pub(super) fn displace(
     let t3 = Instant::now();
     times.bvh_ms = ms(t2);
 
-    let (rect, stats, retraced) = retrace(reference, s, req, mv, after);
+    let (stats, retraced) = retrace(reference, s, req, mv, after);
     let t4 = Instant::now();
     times.trace_ms = ms(t3);
 
-    // Features over the pixels that can be perceived.
-    features(
-        reference,
-        s,
-        req,
-        reference.feature_window.union(rect),
-        out,
-        pixels,
-    );
+    features(reference, s, req, out, pixels);
     times.features_ms = ms(t4);
 
     restore_pixels(reference, s);
@@ -399,8 +393,8 @@ fn rewrite_triangles(
     after
 }
 
-/// Re-traces what the move can change: returns the pixel rectangle it can reach, the
-/// rays cast and the pixels re-traced. Changed pixels are listed in `s.patched` and
+/// Re-traces what the move can change: returns the rays cast and the pixels
+/// re-traced. Changed pixels are listed (once each) in `s.patched` and
 /// `s.iso_patched`.
 #[inline(never)]
 fn retrace(
@@ -409,7 +403,7 @@ fn retrace(
     req: &StepRequest,
     mv: &Move,
     after: Aabb,
-) -> (PixelWindow, TraceStats, u64) {
+) -> (TraceStats, u64) {
     let scene = req.scene;
     let camera = req.camera;
     let fp = mv.fp;
@@ -581,34 +575,44 @@ fn retrace(
             s.patched.push(idx);
         }
     }
-    (rect, stats, retraced)
+    (stats, retraced)
 }
 
-/// Each query's value over `window` into `out`, and its perceived pixels into `pixels`.
+/// Each query's value into `out`, and its perceived pixels into `pixels`: the
+/// reference's tally of the query updated by the pixels the move changed (what a pass
+/// over the reference's feature window and the move's rectangle would count).
 #[inline(never)]
 fn features(
     reference: &Reference,
-    s: &Scratch,
+    s: &mut Scratch,
     req: &StepRequest,
-    window: PixelWindow,
     out: &mut [f64],
     mut pixels: Option<&mut [u64]>,
 ) {
+    let w = reference.samples.width;
+    let h = reference.samples.height;
     for (i, (o, q)) in out.iter_mut().zip(req.queries).enumerate() {
-        let unoccluded = reference
-            .unoccluded
-            .iter()
-            .position(|(m, _)| *m == q.mask)
-            .map(|m| &s.unoccluded[m][..]);
-        let f = feature_for(q.kind)
-            .expect("validated")
-            .evaluate(&FeatureInput {
-                samples: &s.samples,
-                mask: &q.mask,
-                unoccluded,
-                previous: req.previous,
-                window,
-            });
+        let t = &mut s.tally;
+        t.copy_from(&reference.tallies[i]);
+        for &idx in &s.patched {
+            let k = idx as usize;
+            let previous = req.previous.is_some_and(|p| q.mask.contains(p[k]));
+            t.repaint(
+                idx % w,
+                idx / w,
+                reference.samples.perceived(k, &q.mask),
+                s.samples.perceived(k, &q.mask),
+                previous,
+            );
+        }
+        if let Some(m) = reference.unoccluded.iter().position(|(m, _)| *m == q.mask) {
+            for &(pm, idx) in &s.iso_patched {
+                if pm as usize == m {
+                    t.unocclude(s.unoccluded[m][idx as usize]);
+                }
+            }
+        }
+        let f = feature_for(q.kind).expect("validated").from_tally(t, w, h);
         *o = f.value;
         if let Some(px) = pixels.as_deref_mut() {
             px[i] = f.perceived_pixels;

@@ -4,7 +4,7 @@
 use super::plan::StepPlan;
 use super::StageTimes;
 use super::{inflated, Ctx, StepRequest, StepValues};
-use crate::features::{feature_for, FeatureInput};
+use crate::features::{feature_for, FeatureInput, PixelTally};
 use crate::ms;
 use crate::scene::PosedCharacter;
 use crate::trace::{
@@ -73,6 +73,8 @@ pub(super) struct Reference {
     pub(super) before_masked: Vec<Vec<Aabb>>,
     /// The features of θ (`StepValues::center`).
     pub(super) center: Vec<crate::features::FeatureOutput>,
+    /// Per query, the tally of θ's pixels over `feature_window` its value comes from.
+    pub(super) tallies: Vec<PixelTally>,
     /// Whether the caches only moves read (shadow-dependent pixels and their segments,
     /// slot masks, each unit's bounds at θ) are this reference's: a pose that is only
     /// measured (a line-search probe) never fills them ([`prepare_moves`]).
@@ -193,23 +195,32 @@ pub(super) fn build_reference(
     r.feature_window = window.union(req.previous.map_or(PixelWindow::EMPTY, |p| {
         PixelWindow::of_parts(p, camera.width)
     }));
-    values.center = req
+    // Each query's tally: θ's features, and what a move updates by its changed pixels.
+    r.tallies = req
         .queries
         .iter()
         .map(|q| {
+            PixelTally::of(&FeatureInput {
+                samples: &r.samples,
+                mask: &q.mask,
+                unoccluded: r
+                    .unoccluded
+                    .iter()
+                    .find(|(m, _)| *m == q.mask)
+                    .map(|(_, b)| &b[..]),
+                previous: req.previous,
+                window: r.feature_window,
+            })
+        })
+        .collect();
+    values.center = req
+        .queries
+        .iter()
+        .zip(&r.tallies)
+        .map(|(q, t)| {
             feature_for(q.kind)
                 .expect("validated")
-                .evaluate(&FeatureInput {
-                    samples: &r.samples,
-                    mask: &q.mask,
-                    unoccluded: r
-                        .unoccluded
-                        .iter()
-                        .find(|(m, _)| *m == q.mask)
-                        .map(|(_, b)| &b[..]),
-                    previous: req.previous,
-                    window: r.feature_window,
-                })
+                .from_tally(t, camera.width, camera.height)
         })
         .collect();
     let features_ms = ms(t2);
