@@ -23,7 +23,7 @@ impl Feature for CentroidX {
         FeatureKind::CentroidX
     }
 
-    fn from_tally(&self, t: &PixelTally, width: u32, _height: u32) -> FeatureOutput {
+    fn of_tally(&self, t: &PixelTally, width: u32, _height: u32) -> FeatureOutput {
         centroid(t, t.sum_x, width)
     }
 }
@@ -33,7 +33,7 @@ impl Feature for CentroidY {
         FeatureKind::CentroidY
     }
 
-    fn from_tally(&self, t: &PixelTally, _width: u32, height: u32) -> FeatureOutput {
+    fn of_tally(&self, t: &PixelTally, _width: u32, height: u32) -> FeatureOutput {
         centroid(t, t.sum_y, height)
     }
 }

@@ -8,7 +8,7 @@ impl Feature for Coverage {
         FeatureKind::Coverage
     }
 
-    fn from_tally(&self, t: &PixelTally, width: u32, height: u32) -> FeatureOutput {
+    fn of_tally(&self, t: &PixelTally, width: u32, height: u32) -> FeatureOutput {
         FeatureOutput {
             value: t.perceived as f64 / (width as u64 * height as u64) as f64,
             perceived_pixels: t.perceived,

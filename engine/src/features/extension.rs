@@ -10,7 +10,7 @@ impl Feature for HExtension {
         FeatureKind::HExtension
     }
 
-    fn from_tally(&self, t: &PixelTally, width: u32, _height: u32) -> FeatureOutput {
+    fn of_tally(&self, t: &PixelTally, width: u32, _height: u32) -> FeatureOutput {
         FeatureOutput {
             value: span(&t.columns) as f64 / width as f64,
             perceived_pixels: t.perceived,
@@ -24,7 +24,7 @@ impl Feature for VExtension {
         FeatureKind::VExtension
     }
 
-    fn from_tally(&self, t: &PixelTally, _width: u32, height: u32) -> FeatureOutput {
+    fn of_tally(&self, t: &PixelTally, _width: u32, height: u32) -> FeatureOutput {
         FeatureOutput {
             value: span(&t.rows) as f64 / height as f64,
             perceived_pixels: t.perceived,

@@ -8,7 +8,7 @@
 //! pixel-centre coordinates, perceived pixels per column and row), so a caller that
 //! changes a few pixels updates the tally by those pixels alone
 //! ([`PixelTally::repaint`]) and gets the value a full pass would give, bit for bit. A
-//! new scalar feature is one small module implementing [`Feature::from_tally`].
+//! new scalar feature is one small module implementing [`Feature::of_tally`].
 
 mod centroid;
 mod coverage;
@@ -90,11 +90,11 @@ pub trait Feature: Sync {
         false
     }
     /// The feature of the input `t` tallies, on a `width` × `height` raster.
-    fn from_tally(&self, t: &PixelTally, width: u32, height: u32) -> FeatureOutput;
+    fn of_tally(&self, t: &PixelTally, width: u32, height: u32) -> FeatureOutput;
 
-    /// The feature of `input`: [`Feature::from_tally`] of its [`PixelTally`].
+    /// The feature of `input`: [`Feature::of_tally`] of its [`PixelTally`].
     fn evaluate(&self, input: &FeatureInput) -> FeatureOutput {
-        self.from_tally(
+        self.of_tally(
             &PixelTally::of(input),
             input.samples.width,
             input.samples.height,

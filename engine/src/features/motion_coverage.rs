@@ -9,7 +9,7 @@ impl Feature for MotionCoverage {
         FeatureKind::MotionCoverage
     }
 
-    fn from_tally(&self, t: &PixelTally, width: u32, height: u32) -> FeatureOutput {
+    fn of_tally(&self, t: &PixelTally, width: u32, height: u32) -> FeatureOutput {
         FeatureOutput {
             value: t.changed as f64 / (width as u64 * height as u64) as f64,
             perceived_pixels: t.perceived,

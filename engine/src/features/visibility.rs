@@ -13,7 +13,7 @@ impl Feature for Visibility {
         true
     }
 
-    fn from_tally(&self, t: &PixelTally, _width: u32, _height: u32) -> FeatureOutput {
+    fn of_tally(&self, t: &PixelTally, _width: u32, _height: u32) -> FeatureOutput {
         let (n, d) = (t.perceived, t.unoccluded);
         // With triangles shared by both traces a perceived pixel is always unoccluded;
         // the min guards the ratio against ties on silhouette pixels.

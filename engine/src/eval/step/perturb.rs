@@ -612,7 +612,7 @@ fn features(
                 }
             }
         }
-        let f = feature_for(q.kind).expect("validated").from_tally(t, w, h);
+        let f = feature_for(q.kind).expect("validated").of_tally(t, w, h);
         *o = f.value;
         if let Some(px) = pixels.as_deref_mut() {
             px[i] = f.perceived_pixels;

@@ -220,7 +220,7 @@ pub(super) fn build_reference(
         .map(|(q, t)| {
             feature_for(q.kind)
                 .expect("validated")
-                .from_tally(t, camera.width, camera.height)
+                .of_tally(t, camera.width, camera.height)
         })
         .collect();
     let features_ms = ms(t2);
