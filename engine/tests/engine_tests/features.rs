@@ -176,3 +176,81 @@ fn empty_part_set_measures_zero() {
     assert_eq!(feature(FeatureKind::Coverage, &s, &other), 0.0);
     assert_eq!(feature(FeatureKind::HExtension, &s, &other), 0.0);
 }
+
+/// A tally updated pixel by pixel (`PixelTally::repaint`, `unocclude`) is the tally of
+/// the repainted buffer, and every feature of it is the feature of that buffer: what a
+/// control step's moves rely on.
+#[test]
+fn a_repainted_tally_is_the_tally_of_the_repainted_pixels() {
+    use viswarp_engine::features::PixelTally;
+    use viswarp_engine::trace::{PixelWindow, PART_BACKGROUND};
+    let (w, h) = (37u32, 23u32);
+    let n = (w * h) as usize;
+    let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+    let mut next = move |m: u64| {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        seed % m
+    };
+    let mut mask = PartMask::default();
+    mask.insert(QUAD);
+    let part_of = |r: u64| if r == 0 { PART_BACKGROUND } else { QUAD + (r as u16 - 1) };
+    let mut s = SampleBuffer::default();
+    s.resize(w, h);
+    for k in 0..n {
+        s.part[k] = part_of(next(3));
+        s.lit[k] = next(4) != 0;
+    }
+    let previous: Vec<u16> = (0..n).map(|_| part_of(next(3))).collect();
+    let mut unoccluded: Vec<bool> = (0..n).map(|_| next(2) == 0).collect();
+    let window = PixelWindow { x0: 3, x1: 31, y0: 2, y1: 20 };
+    let input = |s: &SampleBuffer, u: &[bool]| {
+        PixelTally::of(&FeatureInput {
+            samples: s,
+            mask: &mask,
+            unoccluded: Some(u),
+            previous: Some(&previous),
+            window,
+        })
+    };
+    let mut tally = input(&s, &unoccluded);
+    let mut repainted = 0;
+    for _ in 0..400 {
+        let x = window.x0 + next((window.x1 - window.x0) as u64) as u32;
+        let y = window.y0 + next((window.y1 - window.y0) as u64) as u32;
+        let k = (y * w + x) as usize;
+        let was = s.perceived(k, &mask);
+        s.part[k] = part_of(next(3));
+        s.lit[k] = next(4) != 0;
+        let now = s.perceived(k, &mask);
+        repainted += (was != now) as usize;
+        tally.repaint(x, y, was, now, mask.contains(previous[k]));
+        if next(3) == 0 {
+            unoccluded[k] = !unoccluded[k];
+            tally.unocclude(unoccluded[k]);
+        }
+        let want = input(&s, &unoccluded);
+        assert_eq!(tally, want);
+        for kind in [
+            FeatureKind::Coverage,
+            FeatureKind::HExtension,
+            FeatureKind::VExtension,
+            FeatureKind::MotionCoverage,
+            FeatureKind::Visibility,
+            FeatureKind::CentroidX,
+            FeatureKind::CentroidY,
+        ] {
+            let f = feature_for(kind).unwrap();
+            let direct = f.evaluate(&FeatureInput {
+                samples: &s,
+                mask: &mask,
+                unoccluded: Some(&unoccluded),
+                previous: Some(&previous),
+                window,
+            });
+            assert_eq!(f.of_tally(&tally, w, h), direct, "{kind:?}");
+        }
+    }
+    assert!(repainted > 100, "{repainted} pixels changed perceived");
+}
