@@ -264,41 +264,42 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
     r.shadow_segments.clear();
     let cache_occlusion = scene.lights.len() <= CACHED_SHADOW_LIGHTS;
     if scene.perception.lighting_enabled && scene.lights.iter().any(|l| l.casts_shadows) {
-        for j in window.y0..window.y1 {
-            for i in window.x0..window.x1 {
-                let k = (j as usize) * w + i as usize;
-                let (t, slot) = r.hit[k];
-                if !t.is_finite() {
-                    continue;
+        let hits = &r.hit;
+        let rows: Vec<Vec<u32>> = (window.y0..window.y1)
+            .into_par_iter()
+            .map(|j| {
+                let mut row = Vec::new();
+                for i in window.x0..window.x1 {
+                    let k = (j as usize) * w + i as usize;
+                    let (t, slot) = hits[k];
+                    if !t.is_finite() {
+                        continue;
+                    }
+                    let dir = camera.ray_direction(i, j);
+                    let p = ctx.origin + dir * t;
+                    let nrm = PixelTracer::facing_normal(set, slot as usize, dir);
+                    let albedo = set.albedo_at(slot as usize, p);
+                    let decide = |shadowed: bool| {
+                        lit_with_bounds(
+                            &scene.lights,
+                            scene.perception.ambient,
+                            scene.perception.tau,
+                            albedo,
+                            p,
+                            nrm,
+                            |_, _, _, _| shadowed,
+                        )
+                        .lit
+                    };
+                    // Undecided by the bounds alone when all-clear and all-shadowed differ.
+                    if decide(false) != decide(true) {
+                        row.push(k as u32);
+                    }
                 }
-                let dir = camera.ray_direction(i, j);
-                let p = ctx.origin + dir * t;
-                let nrm = PixelTracer::facing_normal(set, slot as usize, dir);
-                let albedo = set.albedo_at(slot as usize, p);
-                let d = lit_with_bounds(
-                    &scene.lights,
-                    scene.perception.ambient,
-                    scene.perception.tau,
-                    albedo,
-                    p,
-                    nrm,
-                    |_, _, _, _| false,
-                );
-                let d2 = lit_with_bounds(
-                    &scene.lights,
-                    scene.perception.ambient,
-                    scene.perception.tau,
-                    albedo,
-                    p,
-                    nrm,
-                    |_, _, _, _| true,
-                );
-                // Undecided by the bounds alone when all-clear and all-shadowed differ.
-                if d.lit != d2.lit {
-                    r.shadow_dependent.push(k as u32);
-                }
-            }
-        }
+                row
+            })
+            .collect();
+        r.shadow_dependent.extend(rows.into_iter().flatten());
     }
     // Their shadow segments, one slot per light (a light that adds nothing there keeps
     // an empty one), and what occludes them, in parallel: several rays per pixel.
