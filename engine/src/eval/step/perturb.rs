@@ -430,8 +430,8 @@ fn retrace(
             break;
         }
         for i in rect.x0..rect.x1 {
-            let dir = camera.ray_direction(i, j);
-            let ray = Ray::new(ctx.origin, dir, 0.0, f32::INFINITY);
+            let ray = reference.rays.ray(camera, ctx.origin, i, j);
+            let dir = ray.direction;
             let tb = before.intersect_ray(&ray);
             let ta = after_box.intersect_ray(&ray);
             if tb == f32::INFINITY && ta == f32::INFINITY {
@@ -537,7 +537,7 @@ fn retrace(
         }
         let (t, slot) = reference.hit[idx as usize];
         let (i, j) = (idx % camera.width, idx / camera.width);
-        let dir = camera.ray_direction(i, j);
+        let dir = reference.rays.ray(camera, ctx.origin, i, j).direction;
         let p = ctx.origin + dir * t;
         let n = PixelTracer::facing_normal(&s.set, slot as usize, dir);
         let (lit, rays) = match reference.shadow_occlusion.get(d) {

@@ -20,6 +20,10 @@ use std::time::Instant;
 /// Lights up to which a reference keeps its shadow-dependent pixels' occlusion.
 pub(super) const CACHED_SHADOW_LIGHTS: usize = 16;
 
+/// Window pixels up to which a reference keeps its primary rays (32 bytes each: 8 MiB
+/// at most); a larger window computes them where it needs them.
+pub(super) const CACHED_RAY_PIXELS: u64 = 1 << 18;
+
 /// An empty shadow segment: no box test passes it (`tmax = −∞`).
 pub(super) const NO_SEGMENT: Ray = Ray {
     origin: Vec3A::ZERO,
@@ -75,10 +79,69 @@ pub(super) struct Reference {
     pub(super) center: Vec<crate::features::FeatureOutput>,
     /// Per query, the tally of θ's pixels over `feature_window` its value comes from.
     pub(super) tallies: Vec<PixelTally>,
+    /// The primary rays of `window`'s pixels.
+    pub(super) rays: PrimaryRays,
     /// Whether the caches only moves read (shadow-dependent pixels and their segments,
     /// slot masks, each unit's bounds at θ) are this reference's: a pose that is only
     /// measured (a line-search probe) never fills them ([`prepare_moves`]).
     pub(super) moves_ready: bool,
+}
+
+/// Per pixel of a window, row-major, its primary ray's direction and inverse direction
+/// (obvhs's `Ray::new` values, so every test against them is the one a fresh ray
+/// gives), kept while the camera and the window stay; none past [`CACHED_RAY_PIXELS`].
+#[derive(Default)]
+pub(super) struct PrimaryRays {
+    rays: Vec<(Vec3A, Vec3A)>,
+    of: Option<(Camera, PixelWindow)>,
+}
+
+impl PrimaryRays {
+    /// Keeps `window`'s rays for `camera` (unless kept already).
+    fn cache(&mut self, camera: &Camera, window: PixelWindow) {
+        if self.of == Some((*camera, window)) {
+            return;
+        }
+        self.rays.clear();
+        self.of = Some((*camera, window));
+        let width = (window.x1 - window.x0) as usize;
+        if window.pixel_count() > CACHED_RAY_PIXELS || width == 0 {
+            return;
+        }
+        self.rays
+            .resize(window.pixel_count() as usize, (Vec3A::ZERO, Vec3A::ZERO));
+        self.rays
+            .par_chunks_mut(width)
+            .enumerate()
+            .for_each(|(row, out)| {
+                let j = window.y0 + row as u32;
+                for (k, o) in out.iter_mut().enumerate() {
+                    let d = camera.ray_direction(window.x0 + k as u32, j);
+                    *o = (d, Ray::new(Vec3A::ZERO, d, 0.0, f32::INFINITY).inv_direction);
+                }
+            });
+    }
+
+    /// The primary ray through pixel `(i, j)` of `camera` (at `origin`, its position),
+    /// `t` in `[0, ∞)`: from the cache inside its window, else computed (the same
+    /// values).
+    #[inline]
+    pub(super) fn ray(&self, camera: &Camera, origin: Vec3A, i: u32, j: u32) -> Ray {
+        if let Some((_, win)) = &self.of {
+            if win.contains(i, j) && !self.rays.is_empty() {
+                let k = (j - win.y0) as usize * (win.x1 - win.x0) as usize + (i - win.x0) as usize;
+                let (direction, inv_direction) = self.rays[k];
+                return Ray {
+                    origin,
+                    direction,
+                    inv_direction,
+                    tmin: 0.0,
+                    tmax: f32::INFINITY,
+                };
+            }
+        }
+        Ray::new(origin, camera.ray_direction(i, j), 0.0, f32::INFINITY)
+    }
 }
 
 /// Traces posed θ over its window (hits, samples, unoccluded pixels) and writes the
@@ -101,6 +164,7 @@ pub(super) fn build_reference(
     };
     let set = &posed.set;
     r.window = PixelWindow::of(set, camera);
+    r.rays.cache(camera, r.window);
     let n = camera.pixel_count();
     let w = camera.width as usize;
     r.samples.resize(camera.width, camera.height);
@@ -119,6 +183,7 @@ pub(super) fn build_reference(
     r.hit.resize(n, NO_HIT);
     let window = r.window;
     let tracer = ctx.tracer(set);
+    let rays = &r.rays;
     let (primary, shadow) = r
         .samples
         .part
@@ -134,7 +199,7 @@ pub(super) fn build_reference(
             }
             let mut shadow = 0u64;
             for i in window.x0 as usize..window.x1 as usize {
-                let dir = camera.ray_direction(i as u32, j as u32);
+                let dir = rays.ray(camera, ctx.origin, i as u32, j as u32).direction;
                 if !known[i] {
                     env[i] = tracer.env_hit(dir);
                     known[i] = true;
@@ -164,7 +229,7 @@ pub(super) fn build_reference(
     r.unoccluded
         .resize_with(masks.len(), || (PartMask::default(), Vec::new()));
     r.unoccluded.truncate(masks.len());
-    let node_parts = &r.node_parts;
+    let (node_parts, rays) = (&r.node_parts, &r.rays);
     for (slot, mask) in r.unoccluded.iter_mut().zip(&masks) {
         slot.0 = *mask;
         slot.1.clear();
@@ -183,7 +248,7 @@ pub(super) fn build_reference(
                 return;
             }
             for i in within.x0..within.x1 {
-                let dir = camera.ray_direction(i, j as u32);
+                let dir = rays.ray(camera, ctx.origin, i, j as u32).direction;
                 row[i as usize] = set.hits_any_in_pruned(node_parts, ctx.origin, dir, mask);
             }
         });
@@ -264,7 +329,7 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
     r.shadow_segments.clear();
     let cache_occlusion = scene.lights.len() <= CACHED_SHADOW_LIGHTS;
     if scene.perception.lighting_enabled && scene.lights.iter().any(|l| l.casts_shadows) {
-        let hits = &r.hit;
+        let (hits, rays) = (&r.hit, &r.rays);
         let rows: Vec<Vec<u32>> = (window.y0..window.y1)
             .into_par_iter()
             .map(|j| {
@@ -275,7 +340,7 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
                     if !t.is_finite() {
                         continue;
                     }
-                    let dir = camera.ray_direction(i, j);
+                    let dir = rays.ray(camera, ctx.origin, i, j).direction;
                     let p = ctx.origin + dir * t;
                     let nrm = PixelTracer::facing_normal(set, slot as usize, dir);
                     let albedo = set.albedo_at(slot as usize, p);
@@ -315,7 +380,7 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
         .for_each(|((segments, occlusion), &k)| {
             let (t, slot) = r.hit[k as usize];
             let (i, j) = (k % camera.width, k / camera.width);
-            let dir = camera.ray_direction(i, j);
+            let dir = r.rays.ray(camera, ctx.origin, i, j).direction;
             let p = ctx.origin + dir * t;
             let nrm = PixelTracer::facing_normal(set, slot as usize, dir);
             for_each_shadow_segment(&scene.lights, p, nrm, |li, o, l, tmax| {
