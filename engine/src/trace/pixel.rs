@@ -11,6 +11,7 @@ use super::shading::{lit_with_bounds, shade};
 use super::shading::{Light, Perception};
 use super::{BitSet, PartId, TriangleSet, PART_BACKGROUND};
 use glam::Vec3A;
+use obvhs::ray::Ray;
 
 /// No hit: `(t = ∞, no triangle)`.
 pub const NO_HIT: (f32, u32) = (f32::INFINITY, u32::MAX);
@@ -100,26 +101,46 @@ impl PixelTracer<'_> {
         candidate: (f32, u32),
         shading: Shading,
     ) -> PixelHit {
+        let ray = Ray::new(self.origin, dir, 0.0, f32::INFINITY);
+        self.trace_along(&ray, env, candidate, shading)
+    }
+
+    /// [`PixelTracer::trace`] of the primary ray `ray` (from this tracer's origin, its
+    /// inverse direction computed once).
+    #[inline]
+    pub fn trace_along(
+        &self,
+        ray: &Ray,
+        env: (f32, u32),
+        candidate: (f32, u32),
+        shading: Shading,
+    ) -> PixelHit {
         let character = self.character;
         let hit = if candidate.0 < env.0 {
             Some(
                 character
-                    .closest_hit(self.origin, dir, candidate.0)
+                    .closest_hit_along(Ray {
+                        tmax: candidate.0,
+                        ..*ray
+                    })
                     .unwrap_or((candidate.0, candidate.1 as usize)),
             )
         } else {
-            character.closest_hit(self.origin, dir, env.0)
+            character.closest_hit_along(Ray {
+                tmax: env.0,
+                ..*ray
+            })
         };
-        self.pixel_of(dir, env, hit, shading)
+        self.pixel_of(ray.direction, env, hit, shading)
     }
 
-    /// [`PixelTracer::trace`] of a ray whose closest character hit is known to be
+    /// [`PixelTracer::trace_along`] of a ray whose closest character hit is known to be
     /// `candidate` or one on a triangle of the leaves `moved` marks (the rest of the
     /// character cannot be nearer): only those leaves are searched.
     #[inline]
-    pub fn trace_moved(
+    pub fn trace_moved_along(
         &self,
-        dir: Vec3A,
+        ray: &Ray,
         env: (f32, u32),
         candidate: (f32, u32),
         moved: &BitSet,
@@ -128,9 +149,9 @@ impl PixelTracer<'_> {
         let tmax = candidate.0.min(env.0);
         let hit = self
             .character
-            .closest_hit_marked(moved, self.origin, dir, tmax)
+            .closest_hit_marked_along(moved, Ray { tmax, ..*ray })
             .or((candidate.0 < env.0).then_some((candidate.0, candidate.1 as usize)));
-        self.pixel_of(dir, env, hit, shading)
+        self.pixel_of(ray.direction, env, hit, shading)
     }
 
     /// The pixel along `dir` with environment hit `env` and character hit `hit` (the

@@ -83,8 +83,13 @@ impl TriangleSet {
         dir: Vec3A,
         tmax: f32,
     ) -> Option<(f32, usize)> {
+        self.closest_hit_marked_along(marked, Ray::new(origin, dir, 0.0, tmax))
+    }
+
+    /// [`TriangleSet::closest_hit_marked`] of a ray already made.
+    #[inline]
+    pub fn closest_hit_marked_along(&self, marked: &BitSet, ray: Ray) -> Option<(f32, usize)> {
         let bvh = self.bvh.as_ref()?;
-        let ray = Ray::new(origin, dir, 0.0, tmax);
         with_stack(self.bvh_height() + 1, |stack| {
             self.closest_marked_with(stack, &bvh.nodes, marked, ray)
         })
@@ -176,10 +181,22 @@ impl TriangleSet {
         mask: &PartMask,
     ) -> bool {
         let ray = Ray::new(origin, dir, 0.0, f32::INFINITY);
+        self.hits_any_in_marked_along(marked, node_parts, &ray, mask)
+    }
+
+    /// [`TriangleSet::hits_any_in_marked`] of a ray already made (`t` up to its `tmax`).
+    #[inline]
+    pub fn hits_any_in_marked_along(
+        &self,
+        marked: &BitSet,
+        node_parts: &[PartMask],
+        ray: &Ray,
+        mask: &PartMask,
+    ) -> bool {
         // Parts of another topology's nodes (a wrong length) do not prune.
         let keep =
             |i: usize| marked.contains(i) && node_parts.get(i).is_none_or(|p| p.intersects(mask));
-        self.any_hit_below(&ray, keep, |k| mask.contains(self.part[k]))
+        self.any_hit_below(ray, keep, |k| mask.contains(self.part[k]))
     }
 
     /// [`TriangleSet::hits_any_in`] that skips subtrees holding no part of `mask`
@@ -193,23 +210,38 @@ impl TriangleSet {
         dir: Vec3A,
         mask: &PartMask,
     ) -> bool {
+        self.hits_any_in_pruned_along(node_parts, &Ray::new(origin, dir, 0.0, f32::INFINITY), mask)
+    }
+
+    /// [`TriangleSet::hits_any_in_pruned`] of a ray already made (`t` up to its `tmax`).
+    #[inline]
+    pub fn hits_any_in_pruned_along(
+        &self,
+        node_parts: &[PartMask],
+        ray: &Ray,
+        mask: &PartMask,
+    ) -> bool {
         let Some(bvh) = self.bvh.as_ref() else {
             return false;
         };
         if node_parts.len() != bvh.nodes.len() {
-            return self.hits_any_in(origin, dir, mask);
+            return self.hits_any_in(ray.origin, ray.direction, mask);
         }
-        let ray = Ray::new(origin, dir, 0.0, f32::INFINITY);
         let keep = |i: usize| node_parts[i].intersects(mask);
-        self.any_hit_below(&ray, keep, |k| mask.contains(self.part[k]))
+        self.any_hit_below(ray, keep, |k| mask.contains(self.part[k]))
     }
 
     /// Whether a triangle of the marked leaves meets the segment `origin + t·dir`,
     /// `t ∈ [0, tmax)` (a shadow segment: [`TriangleSet::occluded`] over those leaves).
     #[inline]
     pub fn occluded_marked(&self, marked: &BitSet, origin: Vec3A, dir: Vec3A, tmax: f32) -> bool {
-        let ray = Ray::new(origin, dir, 0.0, tmax);
-        self.any_hit_below(&ray, |i| marked.contains(i), |_| true)
+        self.occluded_marked_along(marked, &Ray::new(origin, dir, 0.0, tmax))
+    }
+
+    /// [`TriangleSet::occluded_marked`] of a segment already made as a ray.
+    #[inline]
+    pub fn occluded_marked_along(&self, marked: &BitSet, ray: &Ray) -> bool {
+        self.any_hit_below(ray, |i| marked.contains(i), |_| true)
     }
 
     /// [`TriangleSet::any_hit_where`] over a stack as deep as this set's BVH needs.

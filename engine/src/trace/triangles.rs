@@ -697,9 +697,15 @@ impl TriangleSet {
     /// Closest hit with `t` in `[tmin, tmax)`: `(t, triangle index)`.
     #[inline]
     pub fn closest_hit(&self, origin: Vec3A, dir: Vec3A, tmax: f32) -> Option<(f32, usize)> {
+        self.closest_hit_along(Ray::new(origin, dir, 0.0, tmax))
+    }
+
+    /// [`TriangleSet::closest_hit`] of a ray already made (its inverse direction
+    /// computed once for many queries), `t` in `[ray.tmin, ray.tmax)`.
+    #[inline]
+    pub fn closest_hit_along(&self, ray: Ray) -> Option<(f32, usize)> {
         let bvh = self.bvh.as_ref()?;
         let mut hit = RayHit::none();
-        let ray = Ray::new(origin, dir, 0.0, tmax);
         if bvh.ray_traverse(ray, &mut hit, |r, id| self.tris[id].intersect(r)) {
             Some((hit.t, hit.primitive_id as usize))
         } else {
@@ -838,11 +844,15 @@ impl TriangleSet {
     /// Whether any triangle lies on the segment `origin + t·dir`, `t ∈ [0, tmax)`.
     #[inline]
     pub fn occluded(&self, origin: Vec3A, dir: Vec3A, tmax: f32) -> bool {
+        self.occluded_along(Ray::new(origin, dir, 0.0, tmax))
+    }
+
+    /// [`TriangleSet::occluded`] of a segment already made as a ray.
+    #[inline]
+    pub fn occluded_along(&self, ray: Ray) -> bool {
         match &self.bvh {
             None => false,
-            Some(bvh) => !bvh.ray_traverse_miss(Ray::new(origin, dir, 0.0, tmax), |r, id| {
-                self.tris[id].intersect(r)
-            }),
+            Some(bvh) => !bvh.ray_traverse_miss(ray, |r, id| self.tris[id].intersect(r)),
         }
     }
 

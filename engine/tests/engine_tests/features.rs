@@ -195,7 +195,13 @@ fn a_repainted_tally_is_the_tally_of_the_repainted_pixels() {
     };
     let mut mask = PartMask::default();
     mask.insert(QUAD);
-    let part_of = |r: u64| if r == 0 { PART_BACKGROUND } else { QUAD + (r as u16 - 1) };
+    let part_of = |r: u64| {
+        if r == 0 {
+            PART_BACKGROUND
+        } else {
+            QUAD + (r as u16 - 1)
+        }
+    };
     let mut s = SampleBuffer::default();
     s.resize(w, h);
     for k in 0..n {
@@ -204,7 +210,12 @@ fn a_repainted_tally_is_the_tally_of_the_repainted_pixels() {
     }
     let previous: Vec<u16> = (0..n).map(|_| part_of(next(3))).collect();
     let mut unoccluded: Vec<bool> = (0..n).map(|_| next(2) == 0).collect();
-    let window = PixelWindow { x0: 3, x1: 31, y0: 2, y1: 20 };
+    let window = PixelWindow {
+        x0: 3,
+        x1: 31,
+        y0: 2,
+        y1: 20,
+    };
     let input = |s: &SampleBuffer, u: &[bool]| {
         PixelTally::of(&FeatureInput {
             samples: s,

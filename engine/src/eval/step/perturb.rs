@@ -459,8 +459,7 @@ fn retrace(
                 } else if !hit_moved {
                     ref_hit
                 } else {
-                    let t = s.set.tris[ref_hit.1 as usize]
-                        .intersect(&Ray::new(ctx.origin, dir, 0.0, env.0));
+                    let t = s.set.tris[ref_hit.1 as usize].intersect(&Ray { tmax: env.0, ..ray });
                     if t < env.0 {
                         (t, ref_hit.1)
                     } else {
@@ -471,16 +470,16 @@ fn retrace(
                 // (or than none, outside its window): unless that hit moved, only the
                 // moved leaves can hold a nearer one.
                 let px = if hit_moved {
-                    Some(tracer.trace(dir, env, candidate, Shading::Decide))
+                    Some(tracer.trace_along(&ray, env, candidate, Shading::Decide))
                 } else if in_reference {
                     // No moved triangle in front: the reference's hit and sample stand,
                     // but for shadows (re-decided below, as for pixels not re-traced).
                     let tmax = candidate.0.min(env.0);
                     s.set
-                        .closest_hit_marked(&fp.nodes, ctx.origin, dir, tmax)
+                        .closest_hit_marked_along(&fp.nodes, Ray { tmax, ..ray })
                         .map(|h| tracer.pixel_of(dir, env, Some(h), Shading::Decide))
                 } else {
-                    Some(tracer.trace_moved(dir, env, candidate, &fp.nodes, Shading::Decide))
+                    Some(tracer.trace_moved_along(&ray, env, candidate, &fp.nodes, Shading::Decide))
                 };
                 retraced += 1;
                 stats.primary_rays += 1 + !in_reference as u64;
@@ -504,15 +503,10 @@ fn retrace(
                 // A ray that met no triangle of the mask still misses the unmoved ones.
                 let now = if s.unoccluded[m][idx] {
                     s.set
-                        .hits_any_in_pruned(&reference.node_parts, ctx.origin, dir, mask)
+                        .hits_any_in_pruned_along(&reference.node_parts, &ray, mask)
                 } else {
-                    s.set.hits_any_in_marked(
-                        &fp.nodes,
-                        &reference.node_parts,
-                        ctx.origin,
-                        dir,
-                        mask,
-                    )
+                    s.set
+                        .hits_any_in_marked_along(&fp.nodes, &reference.node_parts, &ray, mask)
                 };
                 stats.primary_rays += 1;
                 if now != s.unoccluded[m][idx] {
@@ -553,15 +547,17 @@ fn retrace(
                     set.albedo_at(slot as usize, p),
                     p,
                     n,
-                    |li, o, l, tmax| {
+                    |li, _, _, _| {
                         if occlusion & (1 << (2 * li)) != 0 {
                             return true;
                         }
                         rays += 1;
+                        // The segment the reference kept for this light: the same
+                        // point, normal and light, so the same ray.
                         if occlusion & (1 << (2 * li + 1)) != 0 {
-                            set.occluded(o, l, tmax)
+                            set.occluded_along(segments[li])
                         } else {
-                            set.occluded_marked(&fp.nodes, o, l, tmax)
+                            set.occluded_marked_along(&fp.nodes, &segments[li])
                         }
                     },
                 );

@@ -117,7 +117,10 @@ impl PrimaryRays {
                 let j = window.y0 + row as u32;
                 for (k, o) in out.iter_mut().enumerate() {
                     let d = camera.ray_direction(window.x0 + k as u32, j);
-                    *o = (d, Ray::new(Vec3A::ZERO, d, 0.0, f32::INFINITY).inv_direction);
+                    *o = (
+                        d,
+                        Ray::new(Vec3A::ZERO, d, 0.0, f32::INFINITY).inv_direction,
+                    );
                 }
             });
     }
