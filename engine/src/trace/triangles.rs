@@ -652,6 +652,16 @@ impl TriangleSet {
         }
     }
 
+    /// Copies `other`'s boxes of the nodes `leaves` and `inner` into this set (the same
+    /// topology): what a move's refit changed, put back from the set it started from.
+    pub fn copy_nodes_from(&mut self, other: &TriangleSet, leaves: &[u32], inner: &[u32]) {
+        if let (Some(mine), Some(theirs)) = (self.bvh.as_mut(), other.bvh.as_ref()) {
+            for &i in leaves.iter().chain(inner) {
+                mine.nodes[i as usize] = theirs.nodes[i as usize];
+            }
+        }
+    }
+
     /// Builds an untextured set.
     pub fn build(tris: Vec<Triangle>, part: Vec<PartId>, albedo: Vec<f32>) -> TriangleSet {
         assert!(tris.len() == part.len() && tris.len() == albedo.len());

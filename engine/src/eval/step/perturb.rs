@@ -297,10 +297,12 @@ fn pose_joints(req: &StepRequest, fp: &Footprint, s: &mut Scratch) {
     }
 }
 
-/// Keeps what the move overwrites (unless a move of the same footprint kept it).
+/// Keeps what the move overwrites of a lent geometry (unless a move of the same
+/// footprint kept it); a copy is restored from the reference itself.
 #[inline(never)]
 fn save_footprint(fp: &Footprint, s: &mut Scratch) {
-    if s.saved_valid && s.saved_joints == fp.joints {
+    // A copy of the reference's geometry is restored from the reference itself.
+    if !s.borrowed || (s.saved_valid && s.saved_joints == fp.joints) {
         return;
     }
     s.saved_vertices.clear();
@@ -628,19 +630,33 @@ fn restore_pixels(reference: &Reference, s: &mut Scratch) {
     }
 }
 
-/// Restores the scratch's pose and geometry (`fp`'s) to the reference's, from the
-/// values [`save_footprint`] kept.
+/// Restores the scratch's pose and geometry (`fp`'s) to the reference's: from the
+/// values [`save_footprint`] kept when the geometry is the reference's own, lent; from
+/// the reference when it is a copy.
 #[inline(never)]
 fn restore_geometry(posed: &PosedCharacter, fp: &Footprint, s: &mut Scratch) {
-    for (&(slot, _), t) in fp.triangles.iter().zip(&s.saved_tris) {
-        s.set.tris[slot as usize] = *t;
-    }
-    s.set
-        .restore_saved_nodes(&fp.leaves, &fp.inner, &s.saved_nodes);
-    let mut saved = s.saved_vertices.iter();
-    for (mi, list) in fp.vertices.iter().enumerate() {
-        for (&v, p) in list.iter().zip(&mut saved) {
-            s.vertices[mi][v as usize] = *p;
+    if s.borrowed {
+        for (&(slot, _), t) in fp.triangles.iter().zip(&s.saved_tris) {
+            s.set.tris[slot as usize] = *t;
+        }
+        s.set
+            .restore_saved_nodes(&fp.leaves, &fp.inner, &s.saved_nodes);
+        let mut saved = s.saved_vertices.iter();
+        for (mi, list) in fp.vertices.iter().enumerate() {
+            for (&v, p) in list.iter().zip(&mut saved) {
+                s.vertices[mi][v as usize] = *p;
+            }
+        }
+    } else {
+        for &(slot, _) in &fp.triangles {
+            s.set.tris[slot as usize] = posed.set.tris[slot as usize];
+        }
+        s.set.copy_nodes_from(&posed.set, &fp.leaves, &fp.inner);
+        for (mi, list) in fp.vertices.iter().enumerate() {
+            let (dst, src) = (&mut s.vertices[mi], &posed.vertices[mi]);
+            for &v in list {
+                dst[v as usize] = src[v as usize];
+            }
         }
     }
     for &j in &fp.joints {
