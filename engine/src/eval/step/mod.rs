@@ -141,13 +141,14 @@ fn shared_plan(scene: &Scene, units: &[WarpUnit], template: &Template) -> Arc<St
 pub const REBUILD_AREA_RATIO: f32 = 1.3;
 
 /// How the template is built: slower than a per-pose build, since every perturbation
-/// of every step until the next rebuild traces it. obvhs's medium build with full
+/// of every step until the next rebuild traces it. obvhs's medium build with more
 /// reinsertion, a shallower search and larger leaves: on the `control_step` profile
-/// (W = 22, V = 4, 128², one worker) 4.2 % fewer instructions per steady frame than
-/// the medium build, for ~20 % more instructions per build. Pre-splitting stays off: a
-/// slot is one triangle.
+/// (W = 22, V = 4, 128², one worker) 3.0 % fewer instructions per steady frame than the
+/// medium build, for a build of 22 ms instead of 15 ms on the built-in character (full
+/// reinsertion would save 4.2 % for 47 ms: a stall a rebuild in a session's frame
+/// should not cost). Pre-splitting stays off: a slot is one triangle.
 const TEMPLATE_BUILD: obvhs::BvhBuildParams = obvhs::BvhBuildParams {
-    reinsertion_batch_ratio: 1.0,
+    reinsertion_batch_ratio: 0.2,
     search_depth_threshold: 1,
     collapse_traversal_cost: 4.0,
     ..obvhs::BvhBuildParams::medium_build()
