@@ -30,6 +30,17 @@ pub enum FeatureKind {
 }
 
 impl FeatureKind {
+    /// Every kind, in the proto enum's order.
+    pub const ALL: [FeatureKind; 7] = [
+        FeatureKind::Coverage,
+        FeatureKind::HExtension,
+        FeatureKind::VExtension,
+        FeatureKind::MotionCoverage,
+        FeatureKind::Visibility,
+        FeatureKind::CentroidX,
+        FeatureKind::CentroidY,
+    ];
+
     /// The proto enum's lower-case suffix: `coverage`, `h_extension`, ….
     pub fn name(self) -> &'static str {
         match self {

@@ -243,15 +243,7 @@ fn a_repainted_tally_is_the_tally_of_the_repainted_pixels() {
         }
         let want = input(&s, &unoccluded);
         assert_eq!(tally, want);
-        for kind in [
-            FeatureKind::Coverage,
-            FeatureKind::HExtension,
-            FeatureKind::VExtension,
-            FeatureKind::MotionCoverage,
-            FeatureKind::Visibility,
-            FeatureKind::CentroidX,
-            FeatureKind::CentroidY,
-        ] {
+        for kind in FeatureKind::ALL {
             let f = feature_for(kind).unwrap();
             let direct = f.evaluate(&FeatureInput {
                 samples: &s,

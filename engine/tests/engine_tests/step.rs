@@ -35,15 +35,7 @@ fn queries(scene: &Scene) -> Vec<FeatureQuery> {
         mask(scene, &["hand_r"]),
         mask(scene, &["forearm_l", "hand_l", "upper_arm_l"]),
     ];
-    let kinds = [
-        FeatureKind::Coverage,
-        FeatureKind::HExtension,
-        FeatureKind::VExtension,
-        FeatureKind::MotionCoverage,
-        FeatureKind::Visibility,
-        FeatureKind::CentroidX,
-        FeatureKind::CentroidY,
-    ];
+    let kinds = FeatureKind::ALL;
     let mut out = Vec::new();
     for (i, kind) in kinds.iter().enumerate() {
         out.push(FeatureQuery {

@@ -32,11 +32,16 @@
 //!   shadow rays run only where an occluder could change the decision;
 //! - unoccluded pixels (visibility) are tested against the mask's own moved triangles,
 //!   with BVH subtrees pruned by the parts below them;
-//! - features read only the pixels that can be perceived (the windows);
+//! - features read only the pixels that can be perceived (the windows), and a move
+//!   updates the reference's per-query tallies by the pixels it changed instead of
+//!   reading the window again (design §5, item 6);
+//! - each pixel's primary ray is made once per reference, each shadow segment once per
+//!   step (item 12);
 //! - every worker thread owns a [`Scratch`] of the reference that perturbations modify
 //!   in place and restore, so the per-pixel loops allocate nothing; a lone worker's
 //!   scratch borrows the reference's own geometry instead of copying it, and undoes each
-//!   move from the values it saved (design §5, item 9);
+//!   move from the values it saved, while a copy is restored from the reference
+//!   (design §5, item 9);
 //! - evaluators on one scene build share the template BVH and the plan (item 10).
 //!
 //! Every triangle, box and ray test is the arithmetic the naive path runs, so hits and

@@ -1,6 +1,8 @@
 //! The reference evaluation of a step: θ posed, traced once over the character's
-//! window, with the per-pixel caches perturbations start from (environment and
-//! character hits, shadow-dependent pixels, unoccluded pixels, moved bounds).
+//! window, with the per-pixel caches perturbations start from (primary rays,
+//! environment and character hits, unoccluded pixels, each query's tally) and, when
+//! moves follow ([`prepare_moves`]), the caches only they read (shadow-dependent pixels
+//! and their segments, per-slot mask bits, each unit's moved bounds).
 use super::plan::StepPlan;
 use super::StageTimes;
 use super::{inflated, Ctx, StepRequest, StepValues};
@@ -387,12 +389,13 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
             let p = ctx.origin + dir * t;
             let nrm = PixelTracer::facing_normal(set, slot as usize, dir);
             for_each_shadow_segment(&scene.lights, p, nrm, |li, o, l, tmax| {
-                segments[li] = Ray::new(o, l, 0.0, tmax);
+                let segment = Ray::new(o, l, 0.0, tmax);
+                segments[li] = segment;
                 if cache_occlusion {
-                    if scene.environment.occluded(o, l, tmax) {
+                    if scene.environment.occluded_along(segment) {
                         *occlusion |= 1 << (2 * li);
                     }
-                    if set.occluded(o, l, tmax) {
+                    if set.occluded_along(segment) {
                         *occlusion |= 1 << (2 * li + 1);
                     }
                 }
@@ -401,7 +404,6 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
     if !cache_occlusion {
         r.shadow_occlusion.clear();
     }
-    let set = &r.posed.as_ref().expect("reference built").set;
     let masks: Vec<PartMask> = r.unoccluded.iter().map(|(m, _)| *m).collect();
     r.slot_masks.clear();
     if (1..=32).contains(&masks.len()) {
