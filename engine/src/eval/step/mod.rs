@@ -362,9 +362,8 @@ impl StepEvaluator {
     /// When the last call measured the same scene, m(t), units, camera, queries and
     /// previous mask for another ω, θ' is evaluated from that reference the way a
     /// perturbation is: only the units whose ω changed are posed, and only the pixels
-    /// their triangles' bounds can reach are re-traced (with one worker thread always;
-    /// with more, only while those units move at most half the character, since a full
-    /// evaluation spreads over the workers). Otherwise θ' becomes the reference,
+    /// their triangles' bounds can reach are re-traced (on more than one worker thread,
+    /// in bands of rows side by side). Otherwise θ' becomes the reference,
     /// evaluated in full. Either way the values are those [`evaluate`](super::evaluate)
     /// gives on θ'.
     ///
@@ -409,63 +408,63 @@ impl StepEvaluator {
                 self.union_of.0 = plan.bound_to;
                 self.union_of.1.clone_from(&self.changed);
             }
-            let small = 2 * self.union.triangles.len() <= plan.slot_count();
-            if small || rayon::current_num_threads() == 1 {
-                prepare_moves(&mut self.reference, plan, req);
-                let reference = &self.reference;
-                let before = self
-                    .changed
-                    .iter()
-                    .fold(Aabb::INVALID, |b, &k| b.union(&reference.before[k]));
-                self.union_masked.clear();
-                self.union_masked
-                    .resize(reference.unoccluded.len(), Aabb::INVALID);
-                for &k in &self.changed {
-                    for (u, b) in self
-                        .union_masked
-                        .iter_mut()
-                        .zip(&reference.before_masked[k])
-                    {
-                        *u = u.union(b);
-                    }
+            prepare_moves(&mut self.reference, plan, req);
+            let reference = &self.reference;
+            let before = self
+                .changed
+                .iter()
+                .fold(Aabb::INVALID, |b, &k| b.union(&reference.before[k]));
+            self.union_masked.clear();
+            self.union_masked
+                .resize(reference.unoccluded.len(), Aabb::INVALID);
+            for &k in &self.changed {
+                for (u, b) in self
+                    .union_masked
+                    .iter_mut()
+                    .zip(&reference.before_masked[k])
+                {
+                    *u = u.union(b);
                 }
-                let slot = rayon::current_thread_index().unwrap_or(0) % self.scratch.len();
-                let mut s = self.scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
-                let at_reference = StepRequest {
-                    omega: &self.key.omega,
-                    ..*req
-                };
-                s.sync(reference, &at_reference, self.generation);
-                s.omega.copy_from_slice(req.omega);
-                // One move: it runs on the reference's own geometry and undoes itself.
-                s.borrow_geometry(&mut self.reference);
-                let mv = Move {
-                    fp: &self.union,
-                    before,
-                    before_masked: &self.union_masked,
-                };
-                let mut out = PoseValues {
-                    values: vec![0.0; q],
-                    pixels: vec![0; q],
-                    partial: true,
-                    ..PoseValues::default()
-                };
-                let (times, stats, _) = perturb::displace(
-                    &self.reference,
-                    &mut s,
-                    req,
-                    &mv,
-                    &mut out.values,
-                    Some(&mut out.pixels),
-                    true,
-                );
-                s.return_geometry(&mut self.reference);
-                s.omega.copy_from_slice(&self.key.omega);
-                req.cancel.check()?;
-                out.times = times;
-                out.stats = stats;
-                return Ok(out);
             }
+            let slot = rayon::current_thread_index().unwrap_or(0) % self.scratch.len();
+            let mut s = self.scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
+            let at_reference = StepRequest {
+                omega: &self.key.omega,
+                ..*req
+            };
+            s.sync(reference, &at_reference, self.generation);
+            s.omega.copy_from_slice(req.omega);
+            // One move: it runs on the reference's own geometry and undoes itself.
+            s.borrow_geometry(&mut self.reference);
+            let mv = Move {
+                fp: &self.union,
+                before,
+                before_masked: &self.union_masked,
+            };
+            let mut out = PoseValues {
+                values: vec![0.0; q],
+                pixels: vec![0; q],
+                partial: true,
+                ..PoseValues::default()
+            };
+            let (times, stats, _) = perturb::displace(
+                &self.reference,
+                &mut s,
+                req,
+                &mv,
+                &mut out.values,
+                Some(&mut out.pixels),
+                perturb::DisplaceMode {
+                    undo_geometry: true,
+                    parallel_rows: rayon::current_num_threads() > 1,
+                },
+            );
+            s.return_geometry(&mut self.reference);
+            s.omega.copy_from_slice(&self.key.omega);
+            req.cancel.check()?;
+            out.times = times;
+            out.stats = stats;
+            return Ok(out);
         }
         let v = self.run(req, false)?;
         Ok(PoseValues {

@@ -16,6 +16,7 @@ use crate::trace::{
 };
 use glam::{Mat4, Vec3, Vec3A};
 use obvhs::{aabb::Aabb, bvh2::node::Bvh2Node, ray::Ray, triangle::Triangle};
+use rayon::prelude::*;
 use std::time::Instant;
 
 /// A worker's view of the reference (its pose, pixels and caches copied; its geometry
@@ -181,6 +182,19 @@ impl Scratch {
     }
 }
 
+/// How [`displace`] runs a move.
+#[derive(Clone, Copy, Debug)]
+pub(super) struct DisplaceMode {
+    /// Undo the geometry at the end (a lone probe), or leave it for the next move of
+    /// the same footprint ([`Scratch::settle`] undoes it otherwise).
+    pub(super) undo_geometry: bool,
+    /// Re-trace in bands of rows side by side (a probe with the workers to itself).
+    pub(super) parallel_rows: bool,
+}
+
+/// What a move changed of a band of rows: its patched pixels and unoccluded pixels.
+type BandChanges = (Vec<u32>, Vec<(u32, u32)>);
+
 /// What a move displaces: the footprint of the units it changes and their moved
 /// triangles' bounds at θ.
 pub(super) struct Move<'a> {
@@ -217,7 +231,11 @@ pub(super) fn perturb(
         before: reference.before[k],
         before_masked: &reference.before_masked[k],
     };
-    let r = displace(reference, s, req, &mv, out, None, false);
+    let mode = DisplaceMode {
+        undo_geometry: false,
+        parallel_rows: false,
+    };
+    let r = displace(reference, s, req, &mv, out, None, mode);
     s.pending = Some(k);
     s.omega[k] = req.omega[k];
     tracing::trace!(
@@ -233,7 +251,7 @@ pub(super) fn perturb(
 /// Evaluates the pose m ⊕ `s.omega`, which differs from the reference's ω only in
 /// units whose joints `mv.fp` covers, into `out` (one value per query) and, when given,
 /// `pixels` (each query's perceived pixels); restores the scratch's pixels, and its
-/// geometry when `undo_geometry` (but not `s.omega`, the caller's).
+/// geometry when `mode.undo_geometry` (but not `s.omega`, the caller's).
 ///
 /// Each stage is a function of its own, kept out of line so that a profile
 /// (callgrind, perf) names it; a call per stage per move costs nothing measurable.
@@ -244,7 +262,7 @@ pub(super) fn displace(
     mv: &Move,
     out: &mut [f64],
     pixels: Option<&mut [u64]>,
-    undo_geometry: bool,
+    mode: DisplaceMode,
 ) -> Tally {
     let fp = mv.fp;
     let posed = reference.posed.as_ref().expect("reference built");
@@ -265,7 +283,7 @@ pub(super) fn displace(
     let t3 = Instant::now();
     times.bvh_ms = ms(t2);
 
-    let (stats, retraced) = retrace(reference, s, req, mv, after);
+    let (stats, retraced) = retrace(reference, s, req, mv, after, mode.parallel_rows);
     let t4 = Instant::now();
     times.trace_ms = ms(t3);
 
@@ -273,7 +291,7 @@ pub(super) fn displace(
     times.features_ms = ms(t4);
 
     restore_pixels(reference, s);
-    if undo_geometry {
+    if mode.undo_geometry {
         restore_geometry(posed, fp, s);
     }
     times.total_ms = ms(t0);
@@ -405,6 +423,7 @@ fn retrace(
     req: &StepRequest,
     mv: &Move,
     after: Aabb,
+    parallel: bool,
 ) -> (TraceStats, u64) {
     let scene = req.scene;
     let camera = req.camera;
@@ -423,101 +442,91 @@ fn retrace(
     s.patched.clear();
     s.iso_patched.clear();
     let w = camera.width as usize;
-    let mut retraced = 0u64;
-    let tracer = ctx.tracer(&s.set);
-    for j in rect.y0..rect.y1 {
-        // A cancelled step stops re-tracing (its values are discarded; the restore below
-        // still runs over what was patched).
-        if req.cancel.is_cancelled() {
-            break;
-        }
-        for i in rect.x0..rect.x1 {
-            let ray = reference.rays.ray(camera, ctx.origin, i, j);
-            let dir = ray.direction;
-            let tb = before.intersect_ray(&ray);
-            let ta = after_box.intersect_ray(&ray);
-            if tb == f32::INFINITY && ta == f32::INFINITY {
-                continue;
-            }
-            let idx = j as usize * w + i as usize;
-            let in_reference = reference.window.contains(i, j);
-            let (ref_hit, ref_env) = if in_reference {
-                (reference.hit[idx], reference.env[idx])
-            } else {
-                (NO_HIT, NO_HIT)
+    let look = Look {
+        reference,
+        req,
+        fp,
+        before_masked: mv.before_masked,
+        after_masked: &s.after_masked,
+        set: &s.set,
+        origin: ctx.origin,
+        before,
+        after: after_box,
+        token,
+    };
+    let (stats0, retraced) = {
+        let mut unoccluded: Vec<&mut [bool]> =
+            s.unoccluded.iter_mut().map(|u| &mut u[..]).collect();
+        if !parallel || rect.y1 <= rect.y0 + 1 {
+            let mut rows = Rows {
+                y0: 0,
+                part: &mut s.samples.part,
+                lit: &mut s.samples.lit,
+                stamp: &mut s.stamp,
+                unoccluded,
+                patched: &mut s.patched,
+                iso_patched: &mut s.iso_patched,
             };
-            let t_ref = ref_hit.0.min(ref_env.0);
-            let hit_moved = ref_hit.0.is_finite() && fp.moves_slot(ref_hit.1);
-            if hit_moved || ta <= t_ref + 1e-4 * (1.0 + t_ref) {
-                let env = if in_reference {
-                    ref_env
-                } else {
-                    tracer.env_hit(dir)
+            look.rows(&mut rows, rect)
+        } else {
+            // Two bands of whole rows per worker, each with its own lists, merged in row
+            // order: the lists a single pass would make.
+            let bands = 2 * rayon::current_num_threads();
+            let per = (rect.y1 - rect.y0).div_ceil(bands as u32) as usize;
+            let start = rect.y0 as usize * w;
+            let end = rect.y1 as usize * w;
+            let chunk = per * w;
+            let mut masks: Vec<std::slice::ChunksMut<'_, bool>> = unoccluded
+                .iter_mut()
+                .map(|u| u[start..end].chunks_mut(chunk))
+                .collect();
+            let mut lists: Vec<BandChanges> = Vec::new();
+            let mut jobs = Vec::new();
+            for (b, ((part, lit), stamp)) in s.samples.part[start..end]
+                .chunks_mut(chunk)
+                .zip(s.samples.lit[start..end].chunks_mut(chunk))
+                .zip(s.stamp[start..end].chunks_mut(chunk))
+                .enumerate()
+            {
+                let y0 = rect.y0 + (b * per) as u32;
+                let band = PixelWindow {
+                    y0,
+                    y1: (y0 + per as u32).min(rect.y1),
+                    ..rect
                 };
-                // A hit this ray is known to have after the move: the reference hit if
-                // it did not move, else the same triangle where it is now.
-                let candidate = if !ref_hit.0.is_finite() {
-                    NO_HIT
-                } else if !hit_moved {
-                    ref_hit
-                } else {
-                    let t = s.set.tris[ref_hit.1 as usize].intersect(&Ray { tmax: env.0, ..ray });
-                    if t < env.0 {
-                        (t, ref_hit.1)
-                    } else {
-                        NO_HIT
-                    }
-                };
-                // Unmoved triangles keep their hits, none nearer than the reference's
-                // (or than none, outside its window): unless that hit moved, only the
-                // moved leaves can hold a nearer one.
-                let px = if hit_moved {
-                    Some(tracer.trace_along(&ray, env, candidate, Shading::Decide))
-                } else if in_reference {
-                    // No moved triangle in front: the reference's hit and sample stand,
-                    // but for shadows (re-decided below, as for pixels not re-traced).
-                    let tmax = candidate.0.min(env.0);
-                    s.set
-                        .closest_hit_marked_along(&fp.nodes, Ray { tmax, ..ray })
-                        .map(|h| tracer.pixel_of(dir, env, Some(h), Shading::Decide))
-                } else {
-                    Some(tracer.trace_moved_along(&ray, env, candidate, &fp.nodes, Shading::Decide))
-                };
-                retraced += 1;
-                stats.primary_rays += 1 + !in_reference as u64;
-                if let Some(px) = px {
-                    stats.shadow_rays += px.shadow_rays as u64;
-                    if px.part != s.samples.part[idx] || px.lit != s.samples.lit[idx] {
-                        s.samples.part[idx] = px.part;
-                        s.samples.lit[idx] = px.lit;
-                        s.patched.push(idx as u32);
-                    }
-                    s.stamp[idx] = token;
-                }
+                let unocc: Vec<&mut [bool]> = masks
+                    .iter_mut()
+                    .map(|m| m.next().expect("as many chunks"))
+                    .collect();
+                jobs.push((band, part, lit, stamp, unocc));
+                lists.push((Vec::new(), Vec::new()));
             }
-            for (m, (mask, _)) in reference.unoccluded.iter().enumerate() {
-                // Only the mask's own moved triangles can change its unoccluded pixels.
-                if mv.before_masked[m].intersect_ray(&ray) == f32::INFINITY
-                    && s.after_masked[m].intersect_ray(&ray) == f32::INFINITY
-                {
-                    continue;
-                }
-                // A ray that met no triangle of the mask still misses the unmoved ones.
-                let now = if s.unoccluded[m][idx] {
-                    s.set
-                        .hits_any_in_pruned_along(&reference.node_parts, &ray, mask)
-                } else {
-                    s.set
-                        .hits_any_in_marked_along(&fp.nodes, &reference.node_parts, &ray, mask)
-                };
-                stats.primary_rays += 1;
-                if now != s.unoccluded[m][idx] {
-                    s.unoccluded[m][idx] = now;
-                    s.iso_patched.push((m as u32, idx as u32));
-                }
+            let tallies: Vec<(TraceStats, u64)> = jobs
+                .into_par_iter()
+                .zip(lists.par_iter_mut())
+                .map(|((band, part, lit, stamp, unoccluded), (patched, iso))| {
+                    let mut rows = Rows {
+                        y0: band.y0,
+                        part,
+                        lit,
+                        stamp,
+                        unoccluded,
+                        patched,
+                        iso_patched: iso,
+                    };
+                    look.rows(&mut rows, band)
+                })
+                .collect();
+            for (patched, iso) in &lists {
+                s.patched.extend_from_slice(patched);
+                s.iso_patched.extend_from_slice(iso);
             }
+            tallies
+                .into_iter()
+                .fold((TraceStats::default(), 0), |a, b| (a.0 + b.0, a.1 + b.1))
         }
-    }
+    };
+    stats += stats0;
     // Shadow-dependent pixels that kept their hit: re-decide where a shadow segment
     // meets the moved triangles' bounds, before or after the move.
     let boxes = [before, after_box];
@@ -664,5 +673,155 @@ fn restore_geometry(posed: &PosedCharacter, fp: &Footprint, s: &mut Scratch) {
     }
     if fp.from < s.model.len() {
         s.model[fp.from..].copy_from_slice(&posed.model[fp.from..]);
+    }
+}
+
+/// What a move's re-trace reads: the reference, the move and the moved geometry.
+struct Look<'a> {
+    reference: &'a Reference,
+    req: &'a StepRequest<'a>,
+    fp: &'a Footprint,
+    before_masked: &'a [Aabb],
+    after_masked: &'a [Aabb],
+    set: &'a TriangleSet,
+    origin: Vec3A,
+    before: Aabb,
+    after: Aabb,
+    token: u32,
+}
+
+/// The pixel buffers of a band of whole rows of the scratch, from row `y0`, and the
+/// lists of what a re-trace of them changed.
+struct Rows<'a> {
+    y0: u32,
+    part: &'a mut [crate::trace::PartId],
+    lit: &'a mut [bool],
+    stamp: &'a mut [u32],
+    unoccluded: Vec<&'a mut [bool]>,
+    patched: &'a mut Vec<u32>,
+    iso_patched: &'a mut Vec<(u32, u32)>,
+}
+
+impl Look<'_> {
+    /// Re-traces the pixels of `rect` (rows inside `rows`) the move can change: the rays
+    /// cast and the pixels re-traced.
+    fn rows(&self, out: &mut Rows, rect: PixelWindow) -> (TraceStats, u64) {
+        let (reference, req, fp, token) = (self.reference, self.req, self.fp, self.token);
+        let camera = req.camera;
+        let ctx = Ctx {
+            scene: req.scene,
+            origin: self.origin,
+        };
+        let tracer = ctx.tracer(self.set);
+        let (before, after_box) = (self.before, self.after);
+        let w = camera.width as usize;
+        let base = out.y0 as usize * w;
+        let mut stats = TraceStats::default();
+        let mut retraced = 0u64;
+        for j in rect.y0..rect.y1 {
+            // A cancelled step stops re-tracing (its values are discarded; the restore below
+            // still runs over what was patched).
+            if req.cancel.is_cancelled() {
+                break;
+            }
+            for i in rect.x0..rect.x1 {
+                let ray = reference.rays.ray(camera, ctx.origin, i, j);
+                let dir = ray.direction;
+                let tb = before.intersect_ray(&ray);
+                let ta = after_box.intersect_ray(&ray);
+                if tb == f32::INFINITY && ta == f32::INFINITY {
+                    continue;
+                }
+                let idx = j as usize * w + i as usize;
+                let in_reference = reference.window.contains(i, j);
+                let (ref_hit, ref_env) = if in_reference {
+                    (reference.hit[idx], reference.env[idx])
+                } else {
+                    (NO_HIT, NO_HIT)
+                };
+                let t_ref = ref_hit.0.min(ref_env.0);
+                let hit_moved = ref_hit.0.is_finite() && fp.moves_slot(ref_hit.1);
+                if hit_moved || ta <= t_ref + 1e-4 * (1.0 + t_ref) {
+                    let env = if in_reference {
+                        ref_env
+                    } else {
+                        tracer.env_hit(dir)
+                    };
+                    // A hit this ray is known to have after the move: the reference hit if
+                    // it did not move, else the same triangle where it is now.
+                    let candidate = if !ref_hit.0.is_finite() {
+                        NO_HIT
+                    } else if !hit_moved {
+                        ref_hit
+                    } else {
+                        let t = self.set.tris[ref_hit.1 as usize]
+                            .intersect(&Ray { tmax: env.0, ..ray });
+                        if t < env.0 {
+                            (t, ref_hit.1)
+                        } else {
+                            NO_HIT
+                        }
+                    };
+                    // Unmoved triangles keep their hits, none nearer than the reference's
+                    // (or than none, outside its window): unless that hit moved, only the
+                    // moved leaves can hold a nearer one.
+                    let px = if hit_moved {
+                        Some(tracer.trace_along(&ray, env, candidate, Shading::Decide))
+                    } else if in_reference {
+                        // No moved triangle in front: the reference's hit and sample stand,
+                        // but for shadows (re-decided below, as for pixels not re-traced).
+                        let tmax = candidate.0.min(env.0);
+                        self.set
+                            .closest_hit_marked_along(&fp.nodes, Ray { tmax, ..ray })
+                            .map(|h| tracer.pixel_of(dir, env, Some(h), Shading::Decide))
+                    } else {
+                        Some(tracer.trace_moved_along(
+                            &ray,
+                            env,
+                            candidate,
+                            &fp.nodes,
+                            Shading::Decide,
+                        ))
+                    };
+                    retraced += 1;
+                    stats.primary_rays += 1 + !in_reference as u64;
+                    if let Some(px) = px {
+                        stats.shadow_rays += px.shadow_rays as u64;
+                        if px.part != out.part[idx - base] || px.lit != out.lit[idx - base] {
+                            out.part[idx - base] = px.part;
+                            out.lit[idx - base] = px.lit;
+                            out.patched.push(idx as u32);
+                        }
+                        out.stamp[idx - base] = token;
+                    }
+                }
+                for (m, (mask, _)) in reference.unoccluded.iter().enumerate() {
+                    // Only the mask's own moved triangles can change its unoccluded pixels.
+                    if self.before_masked[m].intersect_ray(&ray) == f32::INFINITY
+                        && self.after_masked[m].intersect_ray(&ray) == f32::INFINITY
+                    {
+                        continue;
+                    }
+                    // A ray that met no triangle of the mask still misses the unmoved ones.
+                    let now = if out.unoccluded[m][idx - base] {
+                        self.set
+                            .hits_any_in_pruned_along(&reference.node_parts, &ray, mask)
+                    } else {
+                        self.set.hits_any_in_marked_along(
+                            &fp.nodes,
+                            &reference.node_parts,
+                            &ray,
+                            mask,
+                        )
+                    };
+                    stats.primary_rays += 1;
+                    if now != out.unoccluded[m][idx - base] {
+                        out.unoccluded[m][idx - base] = now;
+                        out.iso_patched.push((m as u32, idx as u32));
+                    }
+                }
+            }
+        }
+        (stats, retraced)
     }
 }

@@ -310,11 +310,6 @@ impl StepPlan {
         }
     }
 
-    /// Triangles (BVH slots) of the bound template.
-    pub(super) fn slot_count(&self) -> usize {
-        self.slots
-    }
-
     /// Whether this plan was built for `scene`'s character, props and part ids and for
     /// `units`.
     pub fn fits(&self, scene: &Scene, units: &[WarpUnit]) -> bool {
