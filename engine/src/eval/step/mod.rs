@@ -434,8 +434,15 @@ impl StepEvaluator {
             };
             s.sync(reference, &at_reference, self.generation);
             s.omega.copy_from_slice(req.omega);
-            // One move: it runs on the reference's own geometry and undoes itself.
-            s.borrow_geometry(&mut self.reference);
+            // One move. A lone worker runs it on the reference's own geometry, undone
+            // from what it saved; with more, a worker's copy (synced by the step's
+            // moves already, as a rule) is undone from the reference, nothing saved.
+            let lone = rayon::current_num_threads() == 1;
+            if lone {
+                s.borrow_geometry(&mut self.reference);
+            } else {
+                s.sync_geometry(&self.reference, self.generation);
+            }
             let mv = Move {
                 fp: &self.union,
                 before,
@@ -456,7 +463,7 @@ impl StepEvaluator {
                 Some(&mut out.pixels),
                 perturb::DisplaceMode {
                     undo_geometry: true,
-                    parallel_rows: rayon::current_num_threads() > 1,
+                    parallel_rows: !lone,
                 },
             );
             s.return_geometry(&mut self.reference);
