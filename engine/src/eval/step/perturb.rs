@@ -455,15 +455,13 @@ fn retrace(
         token,
     };
     let (stats0, retraced) = {
-        let mut unoccluded: Vec<&mut [bool]> =
-            s.unoccluded.iter_mut().map(|u| &mut u[..]).collect();
         if !parallel || rect.y1 <= rect.y0 + 1 {
             let mut rows = Rows {
                 y0: 0,
                 part: &mut s.samples.part,
                 lit: &mut s.samples.lit,
                 stamp: &mut s.stamp,
-                unoccluded,
+                unoccluded: MaskRows::All(&mut s.unoccluded),
                 patched: &mut s.patched,
                 iso_patched: &mut s.iso_patched,
             };
@@ -476,7 +474,8 @@ fn retrace(
             let start = rect.y0 as usize * w;
             let end = rect.y1 as usize * w;
             let chunk = per * w;
-            let mut masks: Vec<std::slice::ChunksMut<'_, bool>> = unoccluded
+            let mut masks: Vec<std::slice::ChunksMut<'_, bool>> = s
+                .unoccluded
                 .iter_mut()
                 .map(|u| u[start..end].chunks_mut(chunk))
                 .collect();
@@ -510,7 +509,7 @@ fn retrace(
                         part,
                         lit,
                         stamp,
-                        unoccluded,
+                        unoccluded: MaskRows::Band(unoccluded),
                         patched,
                         iso_patched: iso,
                     };
@@ -697,9 +696,26 @@ struct Rows<'a> {
     part: &'a mut [crate::trace::PartId],
     lit: &'a mut [bool],
     stamp: &'a mut [u32],
-    unoccluded: Vec<&'a mut [bool]>,
+    unoccluded: MaskRows<'a>,
     patched: &'a mut Vec<u32>,
     iso_patched: &'a mut Vec<(u32, u32)>,
+}
+
+/// Each visibility mask's unoccluded pixels of a [`Rows`] band: the scratch's whole
+/// buffers (nothing allocated for a move on one worker) or slices of a band's rows.
+enum MaskRows<'a> {
+    All(&'a mut [Vec<bool>]),
+    Band(Vec<&'a mut [bool]>),
+}
+
+impl MaskRows<'_> {
+    #[inline]
+    fn of(&mut self, m: usize) -> &mut [bool] {
+        match self {
+            MaskRows::All(all) => &mut all[m],
+            MaskRows::Band(band) => band[m],
+        }
+    }
 }
 
 impl Look<'_> {
@@ -803,7 +819,7 @@ impl Look<'_> {
                         continue;
                     }
                     // A ray that met no triangle of the mask still misses the unmoved ones.
-                    let now = if out.unoccluded[m][idx - base] {
+                    let now = if out.unoccluded.of(m)[idx - base] {
                         self.set
                             .hits_any_in_pruned_along(&reference.node_parts, &ray, mask)
                     } else {
@@ -815,8 +831,9 @@ impl Look<'_> {
                         )
                     };
                     stats.primary_rays += 1;
-                    if now != out.unoccluded[m][idx - base] {
-                        out.unoccluded[m][idx - base] = now;
+                    let was = &mut out.unoccluded.of(m)[idx - base];
+                    if now != *was {
+                        *was = now;
                         out.iso_patched.push((m as u32, idx as u32));
                     }
                 }
