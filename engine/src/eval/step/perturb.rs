@@ -415,7 +415,8 @@ fn rewrite_triangles(
 
 /// Re-traces what the move can change: returns the rays cast and the pixels
 /// re-traced. Changed pixels are listed (once each) in `s.patched` and
-/// `s.iso_patched`.
+/// `s.iso_patched`, in row order. With `parallel` the rectangle's rows are re-traced in
+/// bands side by side (a probe, with the workers to itself).
 #[inline(never)]
 fn retrace(
     reference: &Reference,
