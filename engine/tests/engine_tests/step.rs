@@ -192,15 +192,15 @@ fn check(
         nonzero > units.len(),
         "{label}: only {nonzero} values moved"
     );
-    check_probes(label, &mut eval, &req, &center);
-    // On one worker thread every probe starts from the reference, even one that moves
-    // every unit.
+    // Every probe starts from the reference, even one that moves every unit: on the
+    // test's workers (their re-trace in row bands when there are several) and on one.
+    assert_eq!(check_probes(label, &mut eval, &req, &center), 5);
     one.install(|| {
         let mut eval = StepEvaluator::new();
         eval.evaluate(&req).unwrap();
         let partial = check_probes(label, &mut eval, &req, &center);
         assert_eq!(
-            partial, 4,
+            partial, 5,
             "{label}: one thread, every probe from the reference"
         );
     });
@@ -217,8 +217,10 @@ fn check(
 }
 
 /// Pose probes after a step (`evaluate_pose`): θ itself, the right arm's units moved,
-/// one unit moved, and ω' = 0 (the unwarped pose), each equal to the naive evaluation of
-/// its pose. Returns how many started from the reference.
+/// one unit moved, every unit moved (the whole character: on two workers its re-trace
+/// runs in row bands) and ω' = 0 (the unwarped pose), each equal to the naive
+/// evaluation of its pose, and each started from the step's reference. Returns how many
+/// did.
 fn check_probes(label: &str, eval: &mut StepEvaluator, step: &StepRequest, center: &[f64]) -> u32 {
     let w = step.units.len();
     let arm: Vec<usize> = (0..w)
@@ -235,12 +237,14 @@ fn check_probes(label: &str, eval: &mut StepEvaluator, step: &StepRequest, cente
     }
     let mut one_moved = step.omega.to_vec();
     one_moved[arm[0]] -= 0.2;
+    let all_moved: Vec<f64> = step.omega.iter().map(|o| o + 0.1).collect();
     let zero = vec![0.0; w];
     let mut partial = 0;
     for (what, omega) in [
         ("θ", step.omega.to_vec()),
         ("right arm moved", arm_moved),
         ("one unit moved", one_moved),
+        ("every unit moved", all_moved),
         ("ω' = 0", zero),
     ] {
         let got = eval
@@ -262,12 +266,10 @@ fn check_probes(label: &str, eval: &mut StepEvaluator, step: &StepRequest, cente
         if what == "θ" {
             assert_eq!(got.values, center, "{label}: probe at θ");
         }
-        if what != "ω' = 0" {
-            assert!(
-                got.partial,
-                "{label}: probe {what} did not start from the reference"
-            );
-        }
+        assert!(
+            got.partial,
+            "{label}: probe {what} did not start from the reference"
+        );
         partial += got.partial as u32;
         if what == "right arm moved" {
             assert_ne!(
