@@ -201,3 +201,29 @@ fn a_set_copied_over_another_build_keeps_its_traversal_bound() {
         );
     }
 }
+
+/// `TriangleSet::bounds_of_parts` (whole subtrees taken from their boxes) is the union of
+/// the boxes of the mask's triangles, for every mask and with no node parts at all.
+#[test]
+fn bounds_of_parts_is_the_union_of_the_masks_triangles() {
+    let mut rng = XorShift(0x1405_7B7E_F767_814F);
+    let set = soup(&mut rng, 2000);
+    let node_parts = set.node_parts();
+    for bits in 0u32..32 {
+        let mut mask = PartMask::default();
+        for p in 0..5u16 {
+            if bits & (1 << p) != 0 {
+                mask.insert(2 + p);
+            }
+        }
+        let want = (0..set.len())
+            .filter(|&k| mask.contains(set.part[k]))
+            .fold(obvhs::aabb::Aabb::INVALID, |b, k| {
+                b.union(&set.tris[k].aabb())
+            });
+        for parts in [&node_parts[..], &[]] {
+            let got = set.bounds_of_parts(&mask, parts);
+            assert_eq!((got.min, got.max), (want.min, want.max), "mask {bits:05b}");
+        }
+    }
+}
