@@ -22,7 +22,10 @@ pub use retarget::{
     REST_FADE_AWAY_DEG,
 };
 pub use skeleton::{local_to_model, Skeleton, Transform};
-pub use skin::{skin_positions, skin_positions_of, skin_vertex, skin_vertex_of, SkinnedMesh};
+pub use skin::{
+    skin_positions, skin_positions_a_of, skin_positions_of, skin_vertex, skin_vertex_a_of,
+    skin_vertex_of, SkinnedMesh,
+};
 pub use units::{
     affected_from, apply_units, custom_unit, standard_unit, standard_units, try_apply_units,
     AxisFrame, DofFrame, StandardUnit, UnitDof, WarpUnit, CUSTOM_MAX_RAD, CUSTOM_MIN_RAD,

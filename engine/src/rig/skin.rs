@@ -1,5 +1,5 @@
 //! Linear blend skinning.
-use glam::{Mat4, Vec3, Vec4};
+use glam::{Mat4, Vec3, Vec3A, Vec4};
 use rayon::prelude::*;
 
 /// A mesh bound to skeleton joints: bind-pose positions plus up to four joint
@@ -28,17 +28,7 @@ pub fn skin_positions(mesh: &SkinnedMesh, skin: &[Mat4], out: &mut [Vec3]) {
 /// When `out` or `bind` is shorter than the mesh, or an influence names a joint outside
 /// `skin`.
 pub fn skin_positions_of(mesh: &SkinnedMesh, bind: &[Vec3], skin: &[Mat4], out: &mut [Vec3]) {
-    assert!(out.len() >= mesh.positions.len() && bind.len() >= mesh.positions.len());
-    const CHUNK: usize = 2048;
-    out[..mesh.positions.len()]
-        .par_chunks_mut(CHUNK)
-        .enumerate()
-        .for_each(|(c, chunk)| {
-            for (i, o) in chunk.iter_mut().enumerate() {
-                let v = c * CHUNK + i;
-                *o = skin_vertex_of(mesh, bind[v], skin, v);
-            }
-        });
+    skin_all(mesh, bind, skin, out, Vec4::truncate);
 }
 
 /// Vertex `v` of [`skin_positions`] alone (partial re-skinning uses the same arithmetic,
@@ -51,6 +41,48 @@ pub fn skin_vertex(mesh: &SkinnedMesh, skin: &[Mat4], v: usize) -> Vec3 {
 /// Bind-space point `p` skinned with vertex `v`'s influences.
 #[inline]
 pub fn skin_vertex_of(mesh: &SkinnedMesh, p: Vec3, skin: &[Mat4], v: usize) -> Vec3 {
+    blend(mesh, p, skin, v).truncate()
+}
+
+/// [`skin_vertex_of`] in a 16-byte lane (the same bits in x, y, z): what a triangle is
+/// made of without a conversion.
+#[inline]
+pub fn skin_vertex_a_of(mesh: &SkinnedMesh, p: Vec3, skin: &[Mat4], v: usize) -> Vec3A {
+    Vec3A::from_vec4(blend(mesh, p, skin, v))
+}
+
+/// [`skin_positions_of`] into 16-byte lanes ([`skin_vertex_a_of`] for every vertex).
+///
+/// # Panics
+/// As [`skin_positions_of`].
+pub fn skin_positions_a_of(mesh: &SkinnedMesh, bind: &[Vec3], skin: &[Mat4], out: &mut [Vec3A]) {
+    skin_all(mesh, bind, skin, out, Vec3A::from_vec4);
+}
+
+/// Every vertex blended, in parallel chunks, and stored through `lane`.
+fn skin_all<T: Send>(
+    mesh: &SkinnedMesh,
+    bind: &[Vec3],
+    skin: &[Mat4],
+    out: &mut [T],
+    lane: fn(Vec4) -> T,
+) {
+    assert!(out.len() >= mesh.positions.len() && bind.len() >= mesh.positions.len());
+    const CHUNK: usize = 2048;
+    out[..mesh.positions.len()]
+        .par_chunks_mut(CHUNK)
+        .enumerate()
+        .for_each(|(c, chunk)| {
+            for (i, o) in chunk.iter_mut().enumerate() {
+                let v = c * CHUNK + i;
+                *o = lane(blend(mesh, bind[v], skin, v));
+            }
+        });
+}
+
+/// `Σ w_k · (skin_k · p)` over vertex `v`'s influences, in four lanes (w unused).
+#[inline]
+fn blend(mesh: &SkinnedMesh, p: Vec3, skin: &[Mat4], v: usize) -> Vec4 {
     let js = mesh.joints[v];
     let ws = mesh.weights[v];
     // Σ w_k · (skin_k · p) with `Mat4::transform_point3`'s operations in its order, kept
@@ -65,5 +97,5 @@ pub fn skin_vertex_of(mesh: &SkinnedMesh, p: Vec3, skin: &[Mat4], v: usize) -> V
             acc += t * ws[k];
         }
     }
-    acc.truncate()
+    acc
 }

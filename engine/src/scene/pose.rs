@@ -7,9 +7,9 @@
 //! world vertices, the triangle set) and [`PoseTimes`].
 use super::character::{CharacterMesh, CharacterModel, MeshBind};
 use super::static_model::{push_triangles, triangle_over, StaticModel};
-use crate::rig::{local_to_model, skin_positions_of, skin_vertex_of, PoseRef};
+use crate::rig::{local_to_model, skin_positions_a_of, skin_vertex_a_of, PoseRef};
 use crate::trace::{PartId, RefitScratch, TriangleSet, TriangleSetBuilder};
-use glam::{Mat4, Vec3};
+use glam::{Mat4, Vec3, Vec3A};
 use obvhs::BvhBuildParams;
 use std::sync::Arc;
 use std::time::Instant;
@@ -73,7 +73,8 @@ pub struct PosedCharacter {
     /// `(mesh, its base positions morphed)` for every mesh the pose's morph weights move,
     /// in mesh order; empty when none does (nothing is allocated then).
     pub morphed: Vec<(usize, Vec<Vec3>)>,
-    pub vertices: Vec<Vec<Vec3>>,
+    /// In 16-byte lanes (x, y, z as skinning gives them), so triangles load them whole.
+    pub vertices: Vec<Vec<Vec3A>>,
     pub set: TriangleSet,
     /// When this pose was written over an earlier one of the same template: the BVH
     /// slots it rewrote (every other triangle, and every vertex outside them, is the
@@ -185,7 +186,7 @@ pub(super) fn pose_character(
         let mut world = match old_vertices.get_mut(mi) {
             // Reused either way: a whole pose overwrites every vertex.
             Some(v) if v.len() == mesh.vertex_count() => std::mem::take(v),
-            _ => vec![Vec3::ZERO; mesh.vertex_count()],
+            _ => vec![Vec3A::ZERO; mesh.vertex_count()],
         };
         if let (Some(ch), Some(d)) = (partial, dest.as_mut()) {
             rewritten.clear();
@@ -194,7 +195,7 @@ pub(super) fn pose_character(
                 MeshBind::Skinned(s) => {
                     for (v, (js, ws)) in s.joints.iter().zip(&s.weights).enumerate() {
                         if (0..4).any(|i| ws[i] != 0.0 && ch[js[i] as usize]) {
-                            world[v] = skin_vertex_of(s, bind[v], &skin, v);
+                            world[v] = skin_vertex_a_of(s, bind[v], &skin, v);
                             rewritten[v] = true;
                         }
                     }
@@ -202,7 +203,7 @@ pub(super) fn pose_character(
                 MeshBind::Rigid { joint, .. } => {
                     if ch[*joint] {
                         for (o, p) in world.iter_mut().zip(bind) {
-                            *o = model[*joint].transform_point3(*p);
+                            *o = Vec3A::from(model[*joint].transform_point3(*p));
                         }
                         rewritten.fill(true);
                     }
@@ -220,10 +221,10 @@ pub(super) fn pose_character(
             continue;
         }
         match &mesh.bind {
-            MeshBind::Skinned(s) => skin_positions_of(s, bind, &skin, &mut world),
+            MeshBind::Skinned(s) => skin_positions_a_of(s, bind, &skin, &mut world),
             MeshBind::Rigid { joint, .. } => {
                 for (o, p) in world.iter_mut().zip(bind) {
-                    *o = model[*joint].transform_point3(*p);
+                    *o = Vec3A::from(model[*joint].transform_point3(*p));
                 }
             }
         }

@@ -25,9 +25,9 @@ pub struct StaticModel {
 pub type TriangleTexture = (Arc<AlbedoTexture>, [Vec2; 3]);
 
 /// Adds a mesh's triangles over vertex positions `world`; `part(t)` is triangle t's part.
-pub(super) fn push_triangles(
+pub(super) fn push_triangles<V: Copy + Into<Vec3A>>(
     out: &mut TriangleSetBuilder,
-    world: &[Vec3],
+    world: &[V],
     triangles: &[[u32; 3]],
     texture: Option<&MeshTexture>,
     albedo: f32,
@@ -162,8 +162,8 @@ impl StaticModel {
 
 /// The triangle over vertex positions `world` (one rule for every character triangle).
 #[inline]
-pub fn triangle_over(world: &[Vec3], t: &[u32; 3]) -> Triangle {
-    let v = |i: u32| Vec3A::from(world[i as usize]);
+pub fn triangle_over<V: Copy + Into<Vec3A>>(world: &[V], t: &[u32; 3]) -> Triangle {
+    let v = |i: u32| world[i as usize].into();
     Triangle {
         v0: v(t[0]),
         v1: v(t[1]),

@@ -581,7 +581,7 @@ fn character_glb_carries_meshes_skin_materials_and_plays_the_engine_pose() {
                 .0;
             let (lo, hi) = rest.vertices.iter().flatten().fold(
                 (Vec3::splat(f32::MAX), Vec3::splat(f32::MIN)),
-                |(lo, hi), v| (lo.min(*v), hi.max(*v)),
+                |(lo, hi), v| (lo.min(Vec3::from(*v)), hi.max(Vec3::from(*v))),
             );
             (hi - lo).max_element()
         };
@@ -605,7 +605,7 @@ fn character_glb_carries_meshes_skin_materials_and_plays_the_engine_pose() {
                     let want = &engine.vertices[i];
                     assert_eq!(got.len(), want.len(), "{name} mesh {}", ch.meshes[i].name);
                     for (a, b) in got.iter().zip(want) {
-                        let d = (*a - *b).abs().max_element();
+                        let d = (*a - Vec3::from(*b)).abs().max_element();
                         worst = worst.max(d);
                         assert!(
                             d < tol,

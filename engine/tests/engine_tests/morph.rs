@@ -3,7 +3,7 @@
 //! counts and the step evaluator are checked against hand-computed answers; the
 //! third-party RobotExpressive (three face meshes with three targets each) still
 //! imports.
-use glam::{Quat, Vec3};
+use glam::{Quat, Vec3, Vec3A};
 use serde_json::{json, Value};
 use viswarp_engine::cancel::Cancel;
 use viswarp_engine::control::{ControllerParams, Target, TargetKind};
@@ -225,10 +225,10 @@ fn clip_pose(scene: &Scene, clip: &str, t: f32) -> Pose {
     p
 }
 
-fn assert_vertices(label: &str, got: &[Vec3], w: f32) {
+fn assert_vertices(label: &str, got: &[Vec3A], w: f32) {
     for (k, (g, e)) in got.iter().zip(expected_vertices(w)).enumerate() {
         assert!(
-            (*g - e).length() < 1e-6,
+            (Vec3::from(*g) - e).length() < 1e-6,
             "{label}: vertex {k} at w = {w}: {g} vs {e}"
         );
     }

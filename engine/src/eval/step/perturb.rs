@@ -8,7 +8,7 @@ use super::StageTimes;
 use super::{inflated, Ctx, StepRequest, Tally};
 use crate::features::{feature_for, PixelTally};
 use crate::ms;
-use crate::rig::{apply_units, local_to_model, skin_vertex_of, Transform};
+use crate::rig::{apply_units, local_to_model, skin_vertex_a_of, Transform};
 use crate::scene::{triangle_over, MeshBind, PosedCharacter};
 use crate::trace::{
     lit_with_bounds, shadow_segment_meets, PixelTracer, PixelWindow, SampleBuffer, Shading,
@@ -31,7 +31,7 @@ pub(super) struct Scratch {
     pub(super) model: Vec<Mat4>,
     pub(super) skin: Vec<Mat4>,
     pub(super) prop_xf: Vec<Mat4>,
-    pub(super) vertices: Vec<Vec<Vec3>>,
+    pub(super) vertices: Vec<Vec<Vec3A>>,
     pub(super) set: TriangleSet,
     pub(super) samples: SampleBuffer,
     pub(super) unoccluded: Vec<Vec<bool>>,
@@ -46,7 +46,7 @@ pub(super) struct Scratch {
     pub(super) token: u32,
     /// What a move overwrote, restored after it: the footprint's vertices (mesh after
     /// mesh, in list order), triangles (in slot order) and BVH nodes (leaves, then inner).
-    saved_vertices: Vec<Vec3>,
+    saved_vertices: Vec<Vec3A>,
     saved_tris: Vec<Triangle>,
     saved_nodes: Vec<Bvh2Node>,
     /// The joints of the footprint saved (a footprint is a function of its joints), and
@@ -350,12 +350,13 @@ fn skin_vertices(req: &StepRequest, posed: &PosedCharacter, fp: &Footprint, s: &
             MeshBind::Skinned(sk) => {
                 for &v in list {
                     let v = v as usize;
-                    dst[v] = skin_vertex_of(sk, bind[v], &s.skin, v);
+                    dst[v] = skin_vertex_a_of(sk, bind[v], &s.skin, v);
                 }
             }
             MeshBind::Rigid { joint, .. } => {
                 for &v in list {
-                    dst[v as usize] = s.model[*joint].transform_point3(bind[v as usize]);
+                    dst[v as usize] =
+                        Vec3A::from(s.model[*joint].transform_point3(bind[v as usize]));
                 }
             }
         }
