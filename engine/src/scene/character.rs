@@ -2,6 +2,7 @@
 //! humanoid roles and the part each joint implies (imported once, shared between
 //! scenes).
 use super::import::{Binding, ImportedAsset, MeshSurface, MeshTexture};
+use super::influence::MeshInfluence;
 use crate::error::{EngineError, Result};
 use crate::rig::roles::{find_roles, Role, RoleMap, Side};
 use crate::rig::{Clip, MorphTargets, Skeleton, SkinnedMesh};
@@ -38,6 +39,9 @@ pub struct CharacterMesh {
     pub morph: Option<MorphTargets>,
     /// Normals, UVs and material from the source (for export; not traced).
     pub surface: Arc<MeshSurface>,
+    /// Skinned meshes: the vertices each joint moves and the triangles of each vertex
+    /// (what a partial re-pose rewrites); empty for rigid meshes.
+    pub(super) influence: MeshInfluence,
 }
 
 impl CharacterMesh {
@@ -196,6 +200,12 @@ impl CharacterModel {
                     texture: m.texture.clone(),
                     morph: m.morph.clone(),
                     surface: m.surface.clone(),
+                    influence: match &m.binding {
+                        Binding::Skinned { joints, weights } => {
+                            MeshInfluence::new(joints, weights, &m.triangles)
+                        }
+                        Binding::Rigid { .. } => MeshInfluence::default(),
+                    },
                 }
             })
             .collect();

@@ -12,6 +12,7 @@ mod clip_assets;
 mod descriptor;
 mod environment;
 pub mod import;
+mod influence;
 pub mod library;
 mod model;
 mod pose;

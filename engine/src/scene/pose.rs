@@ -7,7 +7,7 @@
 //! world vertices, the triangle set) and [`PoseTimes`].
 use super::character::{CharacterMesh, CharacterModel, MeshBind};
 use super::static_model::{push_triangles, triangle_over, StaticModel};
-use crate::rig::{local_to_model, skin_positions_a_of, skin_vertex_a_of, PoseRef};
+use crate::rig::{local_to_model, skin_positions_a_of, skin_vertex_a_of, PoseRef, SkinnedMesh};
 use crate::trace::{PartId, RefitScratch, TriangleSet, TriangleSetBuilder};
 use glam::{Mat4, Vec3, Vec3A};
 use obvhs::BvhBuildParams;
@@ -82,6 +82,20 @@ pub struct PosedCharacter {
     pub rewritten: Option<Vec<u32>>,
     /// Kept for the next pose written over this one (its partial refit).
     refit: RefitScratch,
+    /// Kept for the next pose written over this one (which vertices and triangles it
+    /// rewrote).
+    marks: RewriteMarks,
+}
+
+/// A partial re-pose's marks: all false between poses (each pose clears what it set).
+#[derive(Debug, Default)]
+struct RewriteMarks {
+    vertex: Vec<bool>,
+    triangle: Vec<bool>,
+    vertices: Vec<u32>,
+    triangles: Vec<u32>,
+    /// The joints whose model matrix changed.
+    joints: Vec<usize>,
 }
 
 impl PosedCharacter {
@@ -153,16 +167,26 @@ pub(super) fn pose_character(
             && o.model.len() == model.len()
             && o.vertices.len() == parts.character.meshes.len()
     });
-    let (mut dest, changed, mut old_vertices, mut refit) = match old {
+    let (mut dest, changed, mut old_vertices, mut refit, mut marks) = match old {
         Some(o) => {
             let changed: Vec<bool> = model.iter().zip(&o.model).map(|(a, b)| a != b).collect();
             // Every joint moved (a whole body's animation): posed whole, no per-vertex
             // checks.
             let changed = Some(changed).filter(|c| !c.iter().all(|&m| m));
-            (Some(o.set), changed, o.vertices, o.refit)
+            (Some(o.set), changed, o.vertices, o.refit, o.marks)
         }
-        None => (template.cloned(), None, Vec::new(), RefitScratch::default()),
+        None => (
+            template.cloned(),
+            None,
+            Vec::new(),
+            RefitScratch::default(),
+            RewriteMarks::default(),
+        ),
     };
+    if let Some(ch) = &changed {
+        marks.joints.clear();
+        marks.joints.extend((0..ch.len()).filter(|&j| ch[j]));
+    }
     let slot_of: &[u32] = template.map_or(&[], |t| &t.slot_of);
     let mut out = TriangleSetBuilder::default();
     if dest.is_none() {
@@ -171,7 +195,6 @@ pub(super) fn pose_character(
     let mut vertices = Vec::with_capacity(parts.character.meshes.len());
     let mut morphed = Vec::new();
     let mut k = 0;
-    let mut rewritten = Vec::new();
     // BVH slots rewritten by a partial re-pose (only their leaves are refit).
     let mut slots: Vec<u32> = Vec::new();
     for (mi, mesh) in parts.character.meshes.iter().enumerate() {
@@ -189,8 +212,33 @@ pub(super) fn pose_character(
             _ => vec![Vec3A::ZERO; mesh.vertex_count()],
         };
         if let (Some(ch), Some(d)) = (partial, dest.as_mut()) {
-            rewritten.clear();
-            rewritten.resize(mesh.vertex_count(), false);
+            let n = mesh.vertex_count();
+            if let MeshBind::Skinned(s) = &mesh.bind {
+                let influence = &mesh.influence;
+                let listed = influence.fits(n).then(|| {
+                    marks
+                        .joints
+                        .iter()
+                        .map(|&j| influence.vertices_of(j).len())
+                        .sum::<usize>()
+                });
+                // Few of the mesh's vertices move: walk the moved joints' lists instead
+                // of testing every vertex and triangle.
+                if listed.is_some_and(|l| 2 * l < n) {
+                    rewrite_listed(mesh, s, bind, &skin, &mut world, &mut marks, |t, tri| {
+                        let slot = slot_of[first + t];
+                        d.tris[slot as usize] = tri;
+                        slots.push(slot);
+                    });
+                    k += mesh.triangles.len();
+                    vertices.push(world);
+                    continue;
+                }
+            }
+            if marks.vertex.len() < n {
+                marks.vertex.resize(n, false);
+            }
+            let rewritten = &mut marks.vertex[..n];
             match &mesh.bind {
                 MeshBind::Skinned(s) => {
                     for (v, (js, ws)) in s.joints.iter().zip(&s.weights).enumerate() {
@@ -216,6 +264,7 @@ pub(super) fn pose_character(
                     slots.push(slot);
                 }
             }
+            rewritten.fill(false);
             k += mesh.triangles.len();
             vertices.push(world);
             continue;
@@ -290,6 +339,7 @@ pub(super) fn pose_character(
             set,
             rewritten: (!whole).then_some(slots),
             refit,
+            marks,
         },
         PoseTimes {
             fk_ms,
@@ -297,4 +347,53 @@ pub(super) fn pose_character(
             bvh_ms: ms(t2),
         },
     )
+}
+
+/// Re-skins the vertices of `marks.joints` (the moved joints) and hands each triangle
+/// over one of them to `write`, from the mesh's influence lists: the vertices and
+/// triangles the vertex-by-vertex test would pick, each once. Leaves the marks clear.
+fn rewrite_listed(
+    mesh: &CharacterMesh,
+    s: &SkinnedMesh,
+    bind: &[Vec3],
+    skin: &[Mat4],
+    world: &mut [Vec3A],
+    marks: &mut RewriteMarks,
+    mut write: impl FnMut(usize, obvhs::triangle::Triangle),
+) {
+    let influence = &mesh.influence;
+    if marks.vertex.len() < world.len() {
+        marks.vertex.resize(world.len(), false);
+    }
+    if marks.triangle.len() < mesh.triangles.len() {
+        marks.triangle.resize(mesh.triangles.len(), false);
+    }
+    for &j in &marks.joints {
+        for &v in influence.vertices_of(j) {
+            let v = v as usize;
+            if !marks.vertex[v] {
+                marks.vertex[v] = true;
+                world[v] = skin_vertex_a_of(s, bind[v], skin, v);
+                marks.vertices.push(v as u32);
+            }
+        }
+    }
+    for &v in &marks.vertices {
+        for &t in influence.triangles_of(v as usize) {
+            let t = t as usize;
+            if !marks.triangle[t] {
+                marks.triangle[t] = true;
+                write(t, triangle_over(world, &mesh.triangles[t]));
+                marks.triangles.push(t as u32);
+            }
+        }
+    }
+    for &v in &marks.vertices {
+        marks.vertex[v as usize] = false;
+    }
+    for &t in &marks.triangles {
+        marks.triangle[t as usize] = false;
+    }
+    marks.vertices.clear();
+    marks.triangles.clear();
 }

@@ -140,3 +140,81 @@ fn positions_only_refits_equal_the_pushed_refit() {
         .zip(&recycled.tris)
         .any(|(x, y)| x.v0 != y.v0));
 }
+
+#[test]
+fn a_repose_of_a_few_joints_equals_a_fresh_pose() {
+    use viswarp_engine::scene::CharacterBvh;
+    let (_, scenes) = AssetLibrary::with_builtins().unwrap();
+    let scene = scenes.iter().find(|s| s.id == "pillar").unwrap();
+    let rest = scene.rest_character();
+    let a = scene.rest_pose();
+    let joints = &scene.character.skin_joints;
+    let boxes = |s: &viswarp_engine::trace::TriangleSet| -> Vec<[f32; 6]> {
+        s.bvh
+            .as_ref()
+            .unwrap()
+            .nodes
+            .iter()
+            .map(|n| {
+                let b = n.aabb();
+                [b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z]
+            })
+            .collect()
+    };
+    let mut fewest = usize::MAX;
+    // The root (every vertex moves), a joint in the middle and the last skinned joint
+    // (a few vertices: walked from the influence lists).
+    for &j in [
+        joints[0],
+        joints[joints.len() / 2],
+        joints[joints.len() - 1],
+    ]
+    .iter()
+    {
+        let mut b = a.clone();
+        b[j].rotation = glam::Quat::from_rotation_z(0.3) * b[j].rotation;
+        let earlier = scene.pose_character(&a[..], CharacterBvh::Refit(rest)).0;
+        let before = earlier.set.tris.clone();
+        let fresh = scene.pose_character(&b[..], CharacterBvh::Refit(rest)).0;
+        let recycled = scene
+            .pose_character_reusing(&b[..], CharacterBvh::Refit(rest), Some(earlier))
+            .0;
+        assert_eq!(recycled.vertices, fresh.vertices, "joint {j}");
+        assert!(
+            recycled
+                .set
+                .tris
+                .iter()
+                .zip(&fresh.set.tris)
+                .all(|(x, y)| x.v0 == y.v0 && x.v1 == y.v1 && x.v2 == y.v2),
+            "joint {j}"
+        );
+        assert_eq!(boxes(&recycled.set), boxes(&fresh.set), "joint {j}");
+        // Every triangle that moved was rewritten, each once.
+        let moved: Vec<u32> = (0..before.len() as u32)
+            .filter(|&s| {
+                before[s as usize].v0 != fresh.set.tris[s as usize].v0
+                    || before[s as usize].v1 != fresh.set.tris[s as usize].v1
+                    || before[s as usize].v2 != fresh.set.tris[s as usize].v2
+            })
+            .collect();
+        assert!(!moved.is_empty(), "joint {j} moves something");
+        if let Some(rewritten) = &recycled.rewritten {
+            let mut r = rewritten.clone();
+            r.sort_unstable();
+            let n = r.len();
+            r.dedup();
+            assert_eq!(r.len(), n, "joint {j}: a slot rewritten twice");
+            assert!(
+                moved.iter().all(|s| r.binary_search(s).is_ok()),
+                "joint {j}"
+            );
+            fewest = fewest.min(n);
+        }
+    }
+    assert!(
+        fewest < rest.tris.len() / 4,
+        "a leaf joint rewrites a small part of the character ({fewest} of {})",
+        rest.tris.len()
+    );
+}
