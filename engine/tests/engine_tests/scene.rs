@@ -105,18 +105,6 @@ fn positions_only_refits_equal_the_pushed_refit() {
     // every vertex equals a fresh pose's bit for bit.
     assert_eq!(recycled_pose.vertices, fresh_pose.vertices);
     let (fresh, recycled) = (fresh_pose.set, recycled_pose.set);
-    let boxes = |s: &viswarp_engine::trace::TriangleSet| -> Vec<[f32; 6]> {
-        s.bvh
-            .as_ref()
-            .unwrap()
-            .nodes
-            .iter()
-            .map(|n| {
-                let b = n.aabb();
-                [b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z]
-            })
-            .collect()
-    };
     for set in [&fresh, &recycled] {
         assert_eq!(set.tris.len(), pushed.tris.len());
         assert!(set
@@ -127,7 +115,7 @@ fn positions_only_refits_equal_the_pushed_refit() {
         assert_eq!(set.part, pushed.part);
         assert_eq!(set.albedo, pushed.albedo);
         assert_eq!(set.order, pushed.order);
-        assert_eq!(boxes(set), boxes(&pushed));
+        assert_eq!(node_boxes(set), node_boxes(&pushed));
     }
     // The two poses differ, so the recycled set really was rewritten.
     let at_a = scene
@@ -149,18 +137,6 @@ fn a_repose_of_a_few_joints_equals_a_fresh_pose() {
     let rest = scene.rest_character();
     let a = scene.rest_pose();
     let joints = &scene.character.skin_joints;
-    let boxes = |s: &viswarp_engine::trace::TriangleSet| -> Vec<[f32; 6]> {
-        s.bvh
-            .as_ref()
-            .unwrap()
-            .nodes
-            .iter()
-            .map(|n| {
-                let b = n.aabb();
-                [b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z]
-            })
-            .collect()
-    };
     let mut fewest = usize::MAX;
     // The root (every vertex moves), a joint in the middle and the last skinned joint
     // (a few vertices: walked from the influence lists).
@@ -189,7 +165,11 @@ fn a_repose_of_a_few_joints_equals_a_fresh_pose() {
                 .all(|(x, y)| x.v0 == y.v0 && x.v1 == y.v1 && x.v2 == y.v2),
             "joint {j}"
         );
-        assert_eq!(boxes(&recycled.set), boxes(&fresh.set), "joint {j}");
+        assert_eq!(
+            node_boxes(&recycled.set),
+            node_boxes(&fresh.set),
+            "joint {j}"
+        );
         // Every triangle that moved was rewritten, each once.
         let moved: Vec<u32> = (0..before.len() as u32)
             .filter(|&s| {
@@ -217,4 +197,18 @@ fn a_repose_of_a_few_joints_equals_a_fresh_pose() {
         "a leaf joint rewrites a small part of the character ({fewest} of {})",
         rest.tris.len()
     );
+}
+
+/// Every BVH node's box, in node order.
+fn node_boxes(s: &viswarp_engine::trace::TriangleSet) -> Vec<[f32; 6]> {
+    s.bvh
+        .as_ref()
+        .unwrap()
+        .nodes
+        .iter()
+        .map(|n| {
+            let b = n.aabb();
+            [b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z]
+        })
+        .collect()
 }
