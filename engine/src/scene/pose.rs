@@ -10,7 +10,7 @@ use super::static_model::{push_triangles, triangle_over, StaticModel};
 use crate::rig::{local_to_model, skin_positions_a_of, skin_vertex_a_of, PoseRef, SkinnedMesh};
 use crate::trace::{PartId, RefitScratch, TriangleSet, TriangleSetBuilder};
 use glam::{Mat4, Vec3, Vec3A};
-use obvhs::BvhBuildParams;
+use obvhs::{aabb::Aabb, triangle::Triangle, BvhBuildParams};
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -80,6 +80,9 @@ pub struct PosedCharacter {
     /// slots it rewrote (every other triangle, and every vertex outside them, is the
     /// earlier pose's). `None`: posed whole.
     pub rewritten: Option<Vec<u32>>,
+    /// With `rewritten`: a box holding those slots' triangles before and after (a ray
+    /// that misses it meets what it met in the earlier pose).
+    pub rewritten_bounds: Aabb,
     /// Kept for the next pose written over this one (its partial refit).
     refit: RefitScratch,
     /// Kept for the next pose written over this one (which vertices and triangles it
@@ -197,6 +200,7 @@ pub(super) fn pose_character(
     let mut k = 0;
     // BVH slots rewritten by a partial re-pose (only their leaves are refit).
     let mut slots: Vec<u32> = Vec::new();
+    let mut bounds = Aabb::INVALID;
     for (mi, mesh) in parts.character.meshes.iter().enumerate() {
         let moved = mesh
             .morph
@@ -226,9 +230,7 @@ pub(super) fn pose_character(
                 // of testing every vertex and triangle.
                 if listed.is_some_and(|l| 2 * l < n) {
                     rewrite_listed(mesh, s, bind, &skin, &mut world, &mut marks, |t, tri| {
-                        let slot = slot_of[first + t];
-                        d.tris[slot as usize] = tri;
-                        slots.push(slot);
+                        rewrite_slot(d, slot_of[first + t], tri, &mut slots)
                     });
                     k += mesh.triangles.len();
                     vertices.push(world);
@@ -259,9 +261,8 @@ pub(super) fn pose_character(
             }
             for (t, tri) in mesh.triangles.iter().enumerate() {
                 if tri.iter().any(|&v| rewritten[v as usize]) {
-                    let slot = slot_of[first + t];
-                    d.tris[slot as usize] = triangle_over(&world, tri);
-                    slots.push(slot);
+                    let tri = triangle_over(&world, tri);
+                    rewrite_slot(d, slot_of[first + t], tri, &mut slots);
                 }
             }
             rewritten.fill(false);
@@ -305,8 +306,8 @@ pub(super) fn pose_character(
         }
         if let Some(d) = dest.as_mut() {
             for t in 0..prop.model.triangles.len() {
-                d.tris[slot_of[k + t] as usize] = prop.model.triangle(xf, t);
-                slots.push(slot_of[k + t]);
+                let tri = prop.model.triangle(xf, t);
+                rewrite_slot(d, slot_of[k + t], tri, &mut slots);
             }
         } else {
             prop.model.push_into(xf, pid, &mut out);
@@ -322,7 +323,7 @@ pub(super) fn pose_character(
             if whole {
                 d.refit_boxes();
             } else {
-                d.refit_slots(&slots, &mut refit);
+                bounds = d.refit_slots(&slots, &mut refit);
             }
             d
         }
@@ -338,6 +339,7 @@ pub(super) fn pose_character(
             vertices,
             set,
             rewritten: (!whole).then_some(slots),
+            rewritten_bounds: if whole { Aabb::INVALID } else { bounds },
             refit,
             marks,
         },
@@ -347,6 +349,13 @@ pub(super) fn pose_character(
             bvh_ms: ms(t2),
         },
     )
+}
+
+/// Writes `tri` into `slot` of `set`, noting the slot.
+#[inline]
+fn rewrite_slot(set: &mut TriangleSet, slot: u32, tri: Triangle, slots: &mut Vec<u32>) {
+    set.tris[slot as usize] = tri;
+    slots.push(slot);
 }
 
 /// Re-skins the vertices of `marks.joints` (the moved joints) and hands each triangle
@@ -359,7 +368,7 @@ fn rewrite_listed(
     skin: &[Mat4],
     world: &mut [Vec3A],
     marks: &mut RewriteMarks,
-    mut write: impl FnMut(usize, obvhs::triangle::Triangle),
+    mut write: impl FnMut(usize, Triangle),
 ) {
     let influence = &mesh.influence;
     if marks.vertex.len() < world.len() {

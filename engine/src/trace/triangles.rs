@@ -437,14 +437,20 @@ impl TriangleSet {
     /// as a full refit). Touches only those nodes: the inner ones are found by walking
     /// up from the leaves and updated deepest first (a child is one level below its
     /// parent), so the cost follows the rewritten part, not the whole tree.
-    pub fn refit_slots(&mut self, slots: &[u32], scratch: &mut RefitScratch) {
+    ///
+    /// Returns a box holding every rewritten triangle as it was and as it is: the union
+    /// of their leaves' boxes before and after ([`Aabb::INFINITY`] when it refit the
+    /// whole tree; [`Aabb::INVALID`] for no slots).
+    pub fn refit_slots(&mut self, slots: &[u32], scratch: &mut RefitScratch) -> Aabb {
         let fits = self
             .bvh
             .as_ref()
             .is_some_and(|b| self.refit_plan.fits(b, self.tris.len()));
         if !fits {
-            return self.refit_boxes();
+            self.refit_boxes();
+            return Aabb::INFINITY;
         }
+        let mut moved = Aabb::INVALID;
         let bvh = self.bvh.as_mut().expect("checked");
         let plan = &self.refit_plan;
         let dirty = &mut scratch.dirty;
@@ -456,7 +462,9 @@ impl TriangleSet {
             let l = plan.leaf_of_slot[s as usize];
             if !dirty[l as usize] {
                 dirty[l as usize] = true;
+                moved = moved.union(bvh.nodes[l as usize].aabb());
                 set_leaf_box(bvh, &self.tris, l);
+                moved = moved.union(bvh.nodes[l as usize].aabb());
             }
         }
         // A rewrite of a good part of the set (a whole body's animation): one pass over
@@ -470,7 +478,7 @@ impl TriangleSet {
                 }
             }
             dirty.fill(false);
-            return;
+            return moved;
         }
         for &i in plan.inner_above(
             slots.iter().map(|&s| plan.leaf_of_slot[s as usize]),
@@ -482,6 +490,7 @@ impl TriangleSet {
         for &s in slots {
             dirty[plan.leaf_of_slot[s as usize] as usize] = false;
         }
+        moved
     }
 }
 

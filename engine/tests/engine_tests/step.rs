@@ -705,3 +705,93 @@ fn sessions_survive_a_raster_change_with_motion_coverage() {
         s.frame(sc, &m, &cam).unwrap();
     }
 }
+
+#[test]
+fn a_reference_posed_over_the_last_one_retraces_only_what_moved() {
+    // Frame after frame of a clip, with ω changing, the camera switching away and back,
+    // and one frame that repeats the last pose: each reference is posed over the last
+    // one and re-traces only the pixels whose rays meet what the re-pose rewrote. Its
+    // values, and its step's, equal the naive path's; a fresh evaluator traces more.
+    let changes = SceneChanges {
+        perception: Some(viswarp_engine::trace::Perception {
+            lighting_enabled: true,
+            ambient: 0.05,
+            tau: 0.12,
+        }),
+        ..SceneChanges::default()
+    };
+    let raised = sc_with(scene("pillar"), &changes);
+    for (label, sc, clip) in [
+        ("pillar τ=0.12", &raised, "wave_right"),
+        ("dim room", scene("dim_room"), "wave_both"),
+    ] {
+        let units = standard_units(&sc.character.skeleton, sc.roles.as_ref().unwrap()).unwrap();
+        let q = queries(sc);
+        let (front, side) = (camera(-20.0, 3.0, 64), camera(40.0, 2.6, 64));
+        let mut eval = StepEvaluator::new();
+        let (mut kept, mut fresh) = (0u64, 0u64);
+        let times = [
+            0.0f32, 1.0, 2.0, 3.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0,
+        ];
+        for (f, &t) in times.iter().enumerate() {
+            let mut m = sc.rest_pose();
+            sc.clip(clip).unwrap().sample(0.3 + t / 30.0, &mut m);
+            let omega: Vec<f64> = (0..units.len())
+                .map(|k| 0.15 * ((k as f64 * 1.3 + t as f64 * 0.4).sin()))
+                .collect();
+            let cam = if (6..9).contains(&f) { &side } else { &front };
+            let req = request(sc, &m, &units, &omega, 0.05, cam, &q);
+            let want = naive(sc, &m, &units, &omega, cam, &q, None);
+            // (Frame 4 repeats frame 3: a step, since a probe of the same pose is the
+            // reference itself.)
+            if f % 3 == 2 || f == 4 {
+                // A whole step from this reference: its moves start from it.
+                let v = eval.evaluate(&req).unwrap();
+                let center: Vec<f64> = v.center.iter().map(|o| o.value).collect();
+                assert_eq!(center, want, "{label} frame {f}: θ of a step");
+                for k in [0usize, 9, 17] {
+                    let mut o = omega.clone();
+                    o[k] -= 0.05;
+                    assert_eq!(
+                        &v.s_minus[k * q.len()..(k + 1) * q.len()],
+                        &naive(sc, &m, &units, &o, cam, &q, None)[..],
+                        "{label} frame {f}: unit {k} − h"
+                    );
+                }
+            } else {
+                let v = eval.evaluate_pose(&req).unwrap();
+                assert!(
+                    !v.partial,
+                    "{label} frame {f}: a new m(t) is a new reference"
+                );
+                assert_eq!(v.values, want, "{label} frame {f}: θ");
+                let full = StepEvaluator::new().evaluate_pose(&req).unwrap();
+                assert_eq!(full.values, want, "{label} frame {f}: θ, fresh");
+                assert!(
+                    v.stats.primary_rays <= full.stats.primary_rays,
+                    "{label} frame {f}"
+                );
+                kept += v.stats.primary_rays;
+                fresh += full.stats.primary_rays;
+            }
+            // The unwarped pose, measured from this reference.
+            let zero = vec![0.0; units.len()];
+            let u = eval
+                .evaluate_pose(&StepRequest {
+                    omega: &zero,
+                    ..req
+                })
+                .unwrap();
+            assert_eq!(
+                u.values,
+                naive(sc, &m, &units, &zero, cam, &q, None),
+                "{label} frame {f}: m(t)"
+            );
+        }
+        println!("{label}: references traced {kept} primary rays, fresh ones {fresh}");
+        assert!(
+            kept * 10 < fresh * 9,
+            "{label}: references posed over the last one trace fewer rays ({kept} of {fresh})"
+        );
+    }
+}

@@ -640,7 +640,9 @@ fn an_unset_frame_camera_keeps_the_previous_one_and_unwarped_pixels_are_reported
             a.features, b.features,
             "frame 1 must reuse frame 0's camera"
         );
-        assert_eq!(a.primary_rays, b.primary_rays);
+        // Frame 1's reference is posed over frame 0's, the same pose: it re-traces
+        // none of frame 0's window (its moves trace what they did).
+        assert!(b.primary_rays <= a.primary_rays);
         let u = &b.unwarped_features[0];
         assert!(
             u.perceived_pixels > 0 && u.value > 0.0,

@@ -11,7 +11,7 @@ use crate::ms;
 use crate::scene::PosedCharacter;
 use crate::trace::{
     for_each_shadow_segment, lit_with_bounds, Camera, PartMask, PixelTracer, PixelWindow,
-    SampleBuffer, Shading, TriangleSet, NO_HIT,
+    SampleBuffer, Shading, TriangleSet, NO_HIT, PART_BACKGROUND,
 };
 use glam::{Vec3, Vec3A};
 use obvhs::{aabb::Aabb, ray::Ray};
@@ -87,6 +87,19 @@ pub(super) struct Reference {
     /// slot masks, each unit's bounds at θ) are this reference's: a pose that is only
     /// measured (a line-search probe) never fills them ([`prepare_moves`]).
     pub(super) moves_ready: bool,
+    /// What `hit`, `samples` and `unoccluded` hold when they are a finished trace of
+    /// `posed`: the next reference, posed over this one, re-traces only the pixels whose
+    /// rays meet what its re-pose rewrote.
+    traced: Option<Traced>,
+}
+
+/// A finished reference trace: for which scene build and camera, over which window, and
+/// each unoccluded mask's window.
+struct Traced {
+    scene: u64,
+    camera: Camera,
+    window: PixelWindow,
+    within: Vec<PixelWindow>,
 }
 
 /// Per pixel of a window, row-major, its primary ray's direction and inverse direction
@@ -168,11 +181,8 @@ pub(super) fn build_reference(
         origin: Vec3A::from(camera.position),
     };
     let set = &posed.set;
-    r.window = PixelWindow::of(set, camera);
-    r.rays.cache(camera, r.window);
     let n = camera.pixel_count();
     let w = camera.width as usize;
-    r.samples.resize(camera.width, camera.height);
     let same_env = r
         .env_for
         .as_ref()
@@ -184,9 +194,34 @@ pub(super) fn build_reference(
         r.env_known.clear();
         r.env_known.resize(n, false);
     }
-    r.hit.clear();
-    r.hit.resize(n, NO_HIT);
+    // θ posed over the last reference, whose trace the buffers hold: a pixel whose ray
+    // misses everything the re-pose rewrote (before and after) meets the same triangle
+    // as then, and is only shaded again (an occluder may have moved).
+    let last = r.traced.take().filter(|t| {
+        t.scene == scene.build_id()
+            && t.camera == *camera
+            && same_env
+            && posed.rewritten.is_some()
+            && r.hit.len() == n
+            && r.samples.part.len() == n
+            && r.samples.lit.len() == n
+    });
+    // (An empty box would meet every ray in the slab test: nothing rewritten, no box.)
+    let b = posed.rewritten_bounds;
+    let rewritten = b.min.cmple(b.max).all().then(|| inflated(b));
+    let misses_rewritten =
+        |ray: &Ray| rewritten.is_none_or(|b| b.intersect_ray(ray) == f32::INFINITY);
+    let last_window = last.as_ref().map_or(PixelWindow::EMPTY, |t| t.window);
+    if last.is_none() {
+        r.samples.resize(camera.width, camera.height);
+        r.hit.clear();
+        r.hit.resize(n, NO_HIT);
+    }
+    r.window = PixelWindow::of(set, camera);
+    r.rays.cache(camera, r.window);
     let window = r.window;
+    // Rows of the last window outside this one are cleared as well.
+    let rows = window.union(last_window);
     let tracer = ctx.tracer(set);
     let rays = &r.rays;
     let (primary, shadow) = r
@@ -199,24 +234,40 @@ pub(super) fn build_reference(
         .zip(r.env_known.par_chunks_mut(w))
         .enumerate()
         .map(|(j, ((((part, lit), env), hit), known))| {
-            if (j as u32) < window.y0 || (j as u32) >= window.y1 || req.cancel.is_cancelled() {
+            let jj = j as u32;
+            if jj < rows.y0 || jj >= rows.y1 || req.cancel.is_cancelled() {
                 return (0u64, 0u64);
             }
-            let mut shadow = 0u64;
-            for i in window.x0 as usize..window.x1 as usize {
-                let dir = rays.ray(camera, ctx.origin, i as u32, j as u32).direction;
-                if !known[i] {
-                    env[i] = tracer.env_hit(dir);
-                    known[i] = true;
+            let (mut primary, mut shadow) = (0u64, 0u64);
+            for i in rows.x0..rows.x1 {
+                let iu = i as usize;
+                if !window.contains(i, jj) {
+                    if last_window.contains(i, jj) {
+                        hit[iu] = NO_HIT;
+                        part[iu] = PART_BACKGROUND;
+                        lit[iu] = false;
+                    }
+                    continue;
                 }
-                let px = tracer.trace(dir, env[i], NO_HIT, Shading::Decide);
-                env[i] = px.env;
-                hit[i] = px.hit;
-                part[i] = px.part;
-                lit[i] = px.lit;
+                let ray = rays.ray(camera, ctx.origin, i, jj);
+                let px = if last_window.contains(i, jj) && misses_rewritten(&ray) {
+                    let h = hit[iu];
+                    let h = h.0.is_finite().then_some((h.0, h.1 as usize));
+                    tracer.pixel_of(ray.direction, env[iu], h, Shading::Decide)
+                } else {
+                    if !known[iu] {
+                        env[iu] = tracer.env_hit(ray.direction);
+                        known[iu] = true;
+                    }
+                    primary += 1;
+                    tracer.trace(ray.direction, env[iu], NO_HIT, Shading::Decide)
+                };
+                env[iu] = px.env;
+                hit[iu] = px.hit;
+                part[iu] = px.part;
+                lit[iu] = px.lit;
                 shadow += px.shadow_rays as u64;
             }
-            let primary = window.x1 as u64 - window.x0 as u64;
             req.cancel.finished(primary + shadow);
             (primary, shadow)
         })
@@ -235,10 +286,19 @@ pub(super) fn build_reference(
         .resize_with(masks.len(), || (PartMask::default(), Vec::new()));
     r.unoccluded.truncate(masks.len());
     let (node_parts, rays) = (&r.node_parts, &r.rays);
-    for (slot, mask) in r.unoccluded.iter_mut().zip(&masks) {
+    let mut withins = Vec::with_capacity(masks.len());
+    for (m, (slot, mask)) in r.unoccluded.iter_mut().zip(&masks).enumerate() {
+        // The last trace's answers for this mask, over its window then.
+        let last_within = last
+            .as_ref()
+            .and_then(|t| t.within.get(m).copied())
+            .filter(|_| slot.0 == *mask && slot.1.len() == n);
         slot.0 = *mask;
-        slot.1.clear();
-        slot.1.resize(n, false);
+        if last_within.is_none() {
+            slot.1.clear();
+            slot.1.resize(n, false);
+        }
+        let last_within = last_within.unwrap_or(PixelWindow::EMPTY);
         // A ray outside the mask's own bounds meets none of its triangles.
         let b = set.bounds_of_parts(mask, node_parts);
         let within = PixelWindow::of_box(Vec3::from(b.min), Vec3::from(b.max), camera);
@@ -248,16 +308,35 @@ pub(super) fn build_reference(
             y0: within.y0.max(window.y0),
             y1: within.y1.min(window.y1),
         };
-        slot.1.par_chunks_mut(w).enumerate().for_each(|(j, row)| {
-            if (j as u32) < within.y0 || (j as u32) >= within.y1 {
-                return;
-            }
-            for i in within.x0..within.x1 {
-                let dir = rays.ray(camera, ctx.origin, i, j as u32).direction;
-                row[i as usize] = set.hits_any_in_pruned(node_parts, ctx.origin, dir, mask);
-            }
-        });
-        values.stats.primary_rays += within.pixel_count();
+        withins.push(within);
+        let rows = within.union(last_within);
+        let traced: u64 = slot
+            .1
+            .par_chunks_mut(w)
+            .enumerate()
+            .map(|(j, row)| {
+                let j = j as u32;
+                if j < rows.y0 || j >= rows.y1 {
+                    return 0;
+                }
+                let mut traced = 0;
+                for i in rows.x0..rows.x1 {
+                    if !within.contains(i, j) {
+                        row[i as usize] = false;
+                        continue;
+                    }
+                    let ray = rays.ray(camera, ctx.origin, i, j);
+                    if last_within.contains(i, j) && misses_rewritten(&ray) {
+                        continue;
+                    }
+                    row[i as usize] =
+                        set.hits_any_in_pruned(node_parts, ctx.origin, ray.direction, mask);
+                    traced += 1;
+                }
+                traced
+            })
+            .sum();
+        values.stats.primary_rays += traced;
     }
     let trace_ms = ms(t1);
 
@@ -297,6 +376,14 @@ pub(super) fn build_reference(
     r.center.clone_from(&values.center);
     r.moves_ready = false;
     r.posed = Some(posed);
+    if !req.cancel.is_cancelled() {
+        r.traced = Some(Traced {
+            scene: scene.build_id(),
+            camera: *camera,
+            window,
+            within: withins,
+        });
+    }
     StageTimes {
         pose_ms: pose_times.fk_ms,
         skin_ms: pose_times.skin_ms,
