@@ -25,7 +25,7 @@ pub use shading::{
     for_each_shadow_segment, lit_with_bounds, shadow_segment_meets, shadow_segments_meet, Light,
     LightKind, LitDecision, Perception,
 };
-pub use subset::BitSet;
+pub use subset::{BitSet, MarkedTree};
 pub use texture::AlbedoTexture;
 pub use triangles::{
     PartId, PartMask, RefitPlan, RefitScratch, TriangleSet, TriangleSetBuilder, PART_BACKGROUND,

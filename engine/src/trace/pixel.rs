@@ -9,7 +9,7 @@
 //! [`PixelHit`].
 use super::shading::{lit_with_bounds, shade};
 use super::shading::{Light, Perception};
-use super::{BitSet, PartId, TriangleSet, PART_BACKGROUND};
+use super::{MarkedTree, PartId, TriangleSet, PART_BACKGROUND};
 use glam::Vec3A;
 use obvhs::ray::Ray;
 
@@ -143,7 +143,7 @@ impl PixelTracer<'_> {
         ray: &Ray,
         env: (f32, u32),
         candidate: (f32, u32),
-        moved: &BitSet,
+        moved: MarkedTree<'_>,
         shading: Shading,
     ) -> PixelHit {
         let tmax = candidate.0.min(env.0);

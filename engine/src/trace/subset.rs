@@ -54,6 +54,17 @@ impl BitSet {
     }
 }
 
+/// Marked BVH nodes (closed under ancestors) and where a search of them starts: the
+/// first marked node, from the root down, that is a leaf or has other than one marked
+/// child. Every node above it has one marked child, whose box lies inside its own, so a
+/// search from there tests the same leaves in the same order and finds the same hits
+/// as one from the root, without the box tests on the way down.
+#[derive(Clone, Copy, Debug)]
+pub struct MarkedTree<'a> {
+    pub nodes: &'a BitSet,
+    top: u32,
+}
+
 /// Runs `f` over a traversal stack of at least `len` entries ([`TriangleSet::bvh_height`]
 /// gives it): on the machine stack (a short one where it will do, as zeroing it is part
 /// of every query) unless the BVH is deeper than any sane build.
@@ -72,7 +83,34 @@ fn with_stack<R>(len: usize, f: impl FnOnce(&mut [u32]) -> R) -> R {
     }
 }
 
+impl MarkedTree<'_> {
+    /// The node searches start from (0, the root, when it has two marked children).
+    pub fn start(&self) -> u32 {
+        self.top
+    }
+}
+
 impl TriangleSet {
+    /// `marked` with where a search of it starts in this set's BVH (once per node set:
+    /// it walks down from the root).
+    pub fn marked_tree<'a>(&self, marked: &'a BitSet) -> MarkedTree<'a> {
+        let mut top = 0usize;
+        if let Some(bvh) = self.bvh.as_ref().filter(|_| marked.contains(0)) {
+            while let Some(node) = bvh.nodes.get(top).filter(|n| !n.is_leaf()) {
+                let c = node.first_index as usize;
+                top = match (marked.contains(c), marked.contains(c + 1)) {
+                    (true, false) => c,
+                    (false, true) => c + 1,
+                    _ => break,
+                };
+            }
+        }
+        MarkedTree {
+            nodes: marked,
+            top: top as u32,
+        }
+    }
+
     /// Closest hit with `t` in `[0, tmax)` among the triangles of the leaves `marked`
     /// holds: `(t, triangle index)`.
     #[inline]
@@ -83,15 +121,20 @@ impl TriangleSet {
         dir: Vec3A,
         tmax: f32,
     ) -> Option<(f32, usize)> {
-        self.closest_hit_marked_along(marked, Ray::new(origin, dir, 0.0, tmax))
+        self.closest_hit_marked_along(self.marked_tree(marked), Ray::new(origin, dir, 0.0, tmax))
     }
 
-    /// [`TriangleSet::closest_hit_marked`] of a ray already made.
+    /// [`TriangleSet::closest_hit_marked`] of a ray already made, over a marked tree of
+    /// this set's topology.
     #[inline]
-    pub fn closest_hit_marked_along(&self, marked: &BitSet, ray: Ray) -> Option<(f32, usize)> {
+    pub fn closest_hit_marked_along(
+        &self,
+        marked: MarkedTree<'_>,
+        ray: Ray,
+    ) -> Option<(f32, usize)> {
         let bvh = self.bvh.as_ref()?;
         with_stack(self.bvh_height() + 1, |stack| {
-            self.closest_marked_with(stack, &bvh.nodes, marked, ray)
+            self.closest_marked_with(stack, &bvh.nodes, marked.nodes, marked.top as usize, ray)
         })
     }
 
@@ -100,6 +143,7 @@ impl TriangleSet {
         stack: &mut [u32],
         nodes: &[Bvh2Node],
         marked: &BitSet,
+        start: usize,
         mut ray: Ray,
     ) -> Option<(f32, usize)> {
         let mut best = None;
@@ -112,8 +156,19 @@ impl TriangleSet {
                 }
             }
         };
-        let root = nodes.first()?;
-        if !marked.contains(0) || root.aabb().intersect_ray(&ray) >= ray.tmax {
+        let root = nodes.get(start)?;
+        if !marked.contains(start) {
+            return None;
+        }
+        // The root culls as obvhs does; a node below it as a child is culled
+        // (`t < tmax` fails, NaN included).
+        let t = root.aabb().intersect_ray(&ray);
+        let culled = if start == 0 {
+            t >= ray.tmax
+        } else {
+            t.partial_cmp(&ray.tmax) != Some(std::cmp::Ordering::Less)
+        };
+        if culled {
             return None;
         }
         if root.is_leaf() {
@@ -181,22 +236,23 @@ impl TriangleSet {
         mask: &PartMask,
     ) -> bool {
         let ray = Ray::new(origin, dir, 0.0, f32::INFINITY);
-        self.hits_any_in_marked_along(marked, node_parts, &ray, mask)
+        self.hits_any_in_marked_along(self.marked_tree(marked), node_parts, &ray, mask)
     }
 
     /// [`TriangleSet::hits_any_in_marked`] of a ray already made (`t` up to its `tmax`).
     #[inline]
     pub fn hits_any_in_marked_along(
         &self,
-        marked: &BitSet,
+        marked: MarkedTree<'_>,
         node_parts: &[PartMask],
         ray: &Ray,
         mask: &PartMask,
     ) -> bool {
         // Parts of another topology's nodes (a wrong length) do not prune.
-        let keep =
-            |i: usize| marked.contains(i) && node_parts.get(i).is_none_or(|p| p.intersects(mask));
-        self.any_hit_below(ray, keep, |k| mask.contains(self.part[k]))
+        let keep = |i: usize| {
+            marked.nodes.contains(i) && node_parts.get(i).is_none_or(|p| p.intersects(mask))
+        };
+        self.any_hit_below(ray, marked.top, keep, |k| mask.contains(self.part[k]))
     }
 
     /// [`TriangleSet::hits_any_in`] that skips subtrees holding no part of `mask`
@@ -228,20 +284,21 @@ impl TriangleSet {
             return self.hits_any_in(ray.origin, ray.direction, mask);
         }
         let keep = |i: usize| node_parts[i].intersects(mask);
-        self.any_hit_below(ray, keep, |k| mask.contains(self.part[k]))
+        self.any_hit_below(ray, 0, keep, |k| mask.contains(self.part[k]))
     }
 
     /// Whether a triangle of the marked leaves meets the segment `origin + t·dir`,
     /// `t ∈ [0, tmax)` (a shadow segment: [`TriangleSet::occluded`] over those leaves).
     #[inline]
     pub fn occluded_marked(&self, marked: &BitSet, origin: Vec3A, dir: Vec3A, tmax: f32) -> bool {
-        self.occluded_marked_along(marked, &Ray::new(origin, dir, 0.0, tmax))
+        self.occluded_marked_along(self.marked_tree(marked), &Ray::new(origin, dir, 0.0, tmax))
     }
 
-    /// [`TriangleSet::occluded_marked`] of a segment already made as a ray.
+    /// [`TriangleSet::occluded_marked`] of a segment already made as a ray, over a
+    /// marked tree of this set's topology.
     #[inline]
-    pub fn occluded_marked_along(&self, marked: &BitSet, ray: &Ray) -> bool {
-        self.any_hit_below(ray, |i| marked.contains(i), |_| true)
+    pub fn occluded_marked_along(&self, marked: MarkedTree<'_>, ray: &Ray) -> bool {
+        self.any_hit_below(ray, marked.top, |i| marked.nodes.contains(i), |_| true)
     }
 
     /// [`TriangleSet::any_hit_where`] over a stack as deep as this set's BVH needs.
@@ -249,6 +306,7 @@ impl TriangleSet {
     fn any_hit_below(
         &self,
         ray: &Ray,
+        start: u32,
         keep: impl Fn(usize) -> bool,
         tri_ok: impl Fn(usize) -> bool,
     ) -> bool {
@@ -256,27 +314,28 @@ impl TriangleSet {
             return false;
         }
         with_stack(2 * self.bvh_height() + 2, |stack| {
-            self.any_hit_where(stack, ray, keep, tri_ok)
+            self.any_hit_where(stack, ray, start, keep, tri_ok)
         })
     }
 
     /// Whether `ray` meets a triangle `tri_ok` accepts below the nodes `keep` accepts (a
-    /// node `keep` rejects is skipped with its subtree). `stack` holds twice the BVH's
-    /// depth.
+    /// node `keep` rejects is skipped with its subtree), searching from node `start`.
+    /// `stack` holds twice the BVH's depth.
     fn any_hit_where(
         &self,
         stack: &mut [u32],
         ray: &Ray,
+        start: u32,
         keep: impl Fn(usize) -> bool,
         tri_ok: impl Fn(usize) -> bool,
     ) -> bool {
         let Some(bvh) = self.bvh.as_ref() else {
             return false;
         };
-        if bvh.nodes.is_empty() {
+        if bvh.nodes.len() <= start as usize {
             return false;
         }
-        stack[0] = 0;
+        stack[0] = start;
         let mut top = 1usize;
         while top > 0 {
             top -= 1;

@@ -227,3 +227,71 @@ fn bounds_of_parts_is_the_union_of_the_masks_triangles() {
         }
     }
 }
+
+#[test]
+fn searches_of_one_cluster_start_below_the_root_and_find_what_brute_force_finds() {
+    // The leaves of the triangles near one point (one limb's worth): the marked tree
+    // narrows to one subtree, and searches start at its top.
+    let mut rng = XorShift(0x5851_F42D_4C95_7F2D);
+    let set = soup(&mut rng, 3000);
+    let plan = set.topology_plan();
+    let bvh = set.bvh.as_ref().unwrap();
+    let mut marked = BitSet::default();
+    marked.reset(bvh.nodes.len());
+    let mut in_leaf = vec![false; set.len()];
+    let centre = Vec3A::new(0.6, 0.6, 0.6);
+    for (slot, &leaf) in plan.leaf_of_slot().iter().enumerate() {
+        let t = &set.tris[slot];
+        if ((t.v0 + t.v1 + t.v2) / 3.0 - centre).length() > 0.25 {
+            continue;
+        }
+        let node = &bvh.nodes[leaf as usize];
+        for k in node.first_index..node.first_index + node.prim_count {
+            in_leaf[k as usize] = true;
+        }
+        let mut i = leaf;
+        loop {
+            marked.insert(i);
+            if i == 0 {
+                break;
+            }
+            i = plan.parent()[i as usize];
+        }
+    }
+    let tree = set.marked_tree(&marked);
+    assert!(
+        tree.start() != 0,
+        "one cluster's leaves branch below the root"
+    );
+    assert!(marked.contains(tree.start() as usize));
+    let mask: PartMask = [2u16, 4].into_iter().collect();
+    let (mut hits, mut any) = (0, 0);
+    for (r, (o, d)) in rays(&mut rng, 4000).into_iter().enumerate() {
+        // Rays through the cluster, and the rest.
+        let d = if r % 2 == 0 {
+            (centre - o).normalize()
+        } else {
+            d
+        };
+        let got = set.closest_hit_marked_along(tree, obvhs::ray::Ray::new(o, d, 0.0, 5.0));
+        let want = brute_closest(&set, &in_leaf, o, d, 5.0);
+        assert_eq!(got.map_or(f32::INFINITY, |h| h.0), want, "ray {o} → {d}");
+        hits += got.is_some() as usize;
+        let of_mask: Vec<bool> = (0..set.len())
+            .map(|k| in_leaf[k] && mask.contains(set.part[k]))
+            .collect();
+        let ray = obvhs::ray::Ray::new(o, d, 0.0, f32::INFINITY);
+        let node_parts = set.node_parts();
+        let got_any = set.hits_any_in_marked_along(tree, &node_parts, &ray, &mask);
+        let want_any = brute_closest(&set, &of_mask, o, d, f32::INFINITY).is_finite();
+        assert_eq!(got_any, want_any, "ray {o} → {d}: any hit in the mask");
+        any += got_any as usize;
+        let segment = obvhs::ray::Ray::new(o, d, 0.0, 4.0);
+        assert_eq!(
+            set.occluded_marked_along(tree, &segment),
+            brute_closest(&set, &in_leaf, o, d, 4.0).is_finite(),
+            "ray {o} → {d}: occluded"
+        );
+    }
+    assert!(hits > 300 && any > 100, "{hits} hits, {any} in the mask");
+}

@@ -11,8 +11,8 @@ use crate::ms;
 use crate::rig::{apply_units, local_to_model, skin_vertex_a_of, Transform};
 use crate::scene::{triangle_over, MeshBind, PosedCharacter};
 use crate::trace::{
-    lit_with_bounds, shadow_segment_meets, PixelTracer, PixelWindow, SampleBuffer, Shading,
-    TraceStats, TriangleSet, NO_HIT,
+    lit_with_bounds, shadow_segment_meets, MarkedTree, PixelTracer, PixelWindow, SampleBuffer,
+    Shading, TraceStats, TriangleSet, NO_HIT,
 };
 use glam::{Mat4, Vec3, Vec3A};
 use obvhs::{aabb::Aabb, bvh2::node::Bvh2Node, ray::Ray, triangle::Triangle};
@@ -444,10 +444,13 @@ fn retrace(
     s.patched.clear();
     s.iso_patched.clear();
     let w = camera.width as usize;
+    // Where searches of the moved leaves start (the nodes above have one marked child).
+    let marked = s.set.marked_tree(&fp.nodes);
     let look = Look {
         reference,
         req,
         fp,
+        marked,
         before_masked: mv.before_masked,
         after_masked: &s.after_masked,
         set: &s.set,
@@ -569,7 +572,7 @@ fn retrace(
                         if occlusion & (1 << (2 * li + 1)) != 0 {
                             set.occluded_along(segments[li])
                         } else {
-                            set.occluded_marked_along(&fp.nodes, &segments[li])
+                            set.occluded_marked_along(marked, &segments[li])
                         }
                     },
                 );
@@ -682,6 +685,7 @@ struct Look<'a> {
     reference: &'a Reference,
     req: &'a StepRequest<'a>,
     fp: &'a Footprint,
+    marked: MarkedTree<'a>,
     before_masked: &'a [Aabb],
     after_masked: &'a [Aabb],
     set: &'a TriangleSet,
@@ -790,14 +794,14 @@ impl Look<'_> {
                         // but for shadows (re-decided below, as for pixels not re-traced).
                         let tmax = candidate.0.min(env.0);
                         self.set
-                            .closest_hit_marked_along(&fp.nodes, Ray { tmax, ..ray })
+                            .closest_hit_marked_along(self.marked, Ray { tmax, ..ray })
                             .map(|h| tracer.pixel_of(dir, env, Some(h), Shading::Decide))
                     } else {
                         Some(tracer.trace_moved_along(
                             &ray,
                             env,
                             candidate,
-                            &fp.nodes,
+                            self.marked,
                             Shading::Decide,
                         ))
                     };
@@ -826,7 +830,7 @@ impl Look<'_> {
                             .hits_any_in_pruned_along(&reference.node_parts, &ray, mask)
                     } else {
                         self.set.hits_any_in_marked_along(
-                            &fp.nodes,
+                            self.marked,
                             &reference.node_parts,
                             &ray,
                             mask,
