@@ -274,12 +274,13 @@ pub(super) fn displace(
 
     save_footprint(fp, s);
     skin_vertices(req, posed, fp, s);
-    let after = rewrite_triangles(req, reference, fp, s);
+    rewrite_triangles(req, fp, s);
     let t2 = Instant::now();
     times.skin_ms = ms(t1);
 
     // Refit the moved leaves and the inner nodes above them.
     s.set.refit_nodes(&fp.leaves, &fp.inner);
+    let after = moved_leaf_bounds(reference, fp, s);
     let t3 = Instant::now();
     times.bvh_ms = ms(t2);
 
@@ -363,50 +364,47 @@ fn skin_vertices(req: &StepRequest, posed: &PosedCharacter, fp: &Footprint, s: &
     }
 }
 
-/// Rewrites the moved triangles over the skinned vertices; returns their bounds, and
-/// fills `s.after_masked` (per visibility mask, the bounds of its moved triangles).
+/// Writes the moved triangles from the moved vertices (and props).
 #[inline(never)]
-fn rewrite_triangles(
-    req: &StepRequest,
-    reference: &Reference,
-    fp: &Footprint,
-    s: &mut Scratch,
-) -> Aabb {
+fn rewrite_triangles(req: &StepRequest, fp: &Footprint, s: &mut Scratch) {
     let scene = req.scene;
-    let mut after = Aabb::INVALID;
-    s.after_masked.clear();
-    s.after_masked
-        .resize(reference.unoccluded.len(), Aabb::INVALID);
-    let (vertices, set, after_masked) = (&s.vertices, &mut s.set, &mut s.after_masked);
-    let slot_masks = &reference.slot_masks[..];
+    let (vertices, set) = (&s.vertices, &mut s.set);
     for &(slot, corners) in &fp.triangles {
-        let tri = match corners {
+        set.tris[slot as usize] = match corners {
             Corners::Mesh { mesh, corners } => triangle_over(&vertices[mesh as usize], &corners),
             Corners::Prop { prop, tri } => scene.props[prop as usize]
                 .model
                 .triangle(s.prop_xf[prop as usize], tri as usize),
         };
-        let b = tri.aabb();
+    }
+}
+
+/// The refit moved leaves' boxes, overall and (inflated) per visibility mask, over the
+/// leaves holding a part of it: each leaf holds its moved triangles and maybe a few
+/// that did not move, so these bound what moved a little loosely, which every use of
+/// them (a filter in front of exact tests) allows.
+#[inline(never)]
+fn moved_leaf_bounds(reference: &Reference, fp: &Footprint, s: &mut Scratch) -> Aabb {
+    let mut after = Aabb::INVALID;
+    s.after_masked.clear();
+    s.after_masked
+        .resize(reference.unoccluded.len(), Aabb::INVALID);
+    let Some(bvh) = s.set.bvh.as_ref() else {
+        return after;
+    };
+    let node_parts = &reference.node_parts[..];
+    for &l in &fp.leaves {
+        let b = *bvh.nodes[l as usize].aabb();
         after = after.union(&b);
-        match slot_masks.get(slot as usize) {
-            Some(&0) => {}
-            Some(&bits) => {
-                let mut bits = bits;
-                while bits != 0 {
-                    let a = &mut after_masked[bits.trailing_zeros() as usize];
-                    *a = a.union(&b);
-                    bits &= bits - 1;
-                }
-            }
-            None => {
-                for ((mask, _), a) in reference.unoccluded.iter().zip(after_masked.iter_mut()) {
-                    if mask.contains(set.part[slot as usize]) {
-                        *a = a.union(&b);
-                    }
-                }
+        // Parts of another topology's nodes (a wrong length) do not narrow.
+        let parts = node_parts
+            .get(l as usize)
+            .filter(|_| node_parts.len() == bvh.nodes.len());
+        for ((mask, _), a) in reference.unoccluded.iter().zip(s.after_masked.iter_mut()) {
+            if parts.is_none_or(|p| p.intersects(mask)) {
+                *a = a.union(&b);
             }
         }
-        set.tris[slot as usize] = tri;
     }
     for a in s.after_masked.iter_mut() {
         *a = inflated(*a);

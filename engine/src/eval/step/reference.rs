@@ -2,7 +2,7 @@
 //! window, with the per-pixel caches perturbations start from (primary rays,
 //! environment and character hits, unoccluded pixels, each query's tally) and, when
 //! moves follow ([`prepare_moves`]), the caches only they read (shadow-dependent pixels
-//! and their segments, per-slot mask bits, each unit's moved bounds).
+//! and their segments, each unit's moved bounds).
 use super::plan::StepPlan;
 use super::StageTimes;
 use super::{inflated, Ctx, StepRequest, StepValues};
@@ -59,9 +59,6 @@ pub(super) struct Reference {
     pub(super) shadow_segments: Vec<Ray>,
     /// Per distinct visibility mask, its unoccluded pixels.
     pub(super) unoccluded: Vec<(PartMask, Vec<bool>)>,
-    /// Per BVH slot, bit m set when the triangle's part is in `unoccluded[m]`'s mask
-    /// (empty without visibility masks or with more than 32).
-    pub(super) slot_masks: Vec<u32>,
     /// Per unit, its moved triangles' bounds at θ.
     pub(super) before: Vec<Aabb>,
     /// Per BVH node of the template, the parts below it.
@@ -84,7 +81,7 @@ pub(super) struct Reference {
     /// The primary rays of `window`'s pixels.
     pub(super) rays: PrimaryRays,
     /// Whether the caches only moves read (shadow-dependent pixels and their segments,
-    /// slot masks, each unit's bounds at θ) are this reference's: a pose that is only
+    /// each unit's bounds at θ) are this reference's: a pose that is only
     /// measured (a line-search probe) never fills them ([`prepare_moves`]).
     pub(super) moves_ready: bool,
     /// What `hit`, `samples` and `unoccluded` hold when they are a finished trace of
@@ -490,15 +487,6 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
         });
     if !cache_occlusion {
         r.shadow_occlusion.clear();
-    }
-    let masks: Vec<PartMask> = r.unoccluded.iter().map(|(m, _)| *m).collect();
-    r.slot_masks.clear();
-    if (1..=32).contains(&masks.len()) {
-        r.slot_masks.extend(set.part.iter().map(|&p| {
-            masks.iter().enumerate().fold(0u32, |bits, (m, mask)| {
-                bits | (mask.contains(p) as u32) << m
-            })
-        }));
     }
     // Each unit's moved bounds at θ, overall and per visibility mask (one pass each).
     let masks = &r.unoccluded;
