@@ -37,6 +37,9 @@ pub(super) struct Scratch {
     pub(super) unoccluded: Vec<Vec<bool>>,
     /// Per visibility mask, the bounds of the moved triangles in it after the move.
     pub(super) after_masked: Vec<Aabb>,
+    /// Per visibility mask, the pixels whose rays can meet its moved triangles (before
+    /// or after the move).
+    mask_rects: Vec<PixelWindow>,
     pub(super) patched: Vec<u32>,
     pub(super) iso_patched: Vec<(u32, u32)>,
     /// A query's tally while a move updates it.
@@ -435,8 +438,15 @@ fn retrace(
     };
     let before = inflated(mv.before);
     let after_box = inflated(after);
-    let union = before.union(&after_box);
-    let rect = PixelWindow::of_box(Vec3::from(union.min), Vec3::from(union.max), camera);
+    let project = |b: &Aabb| PixelWindow::of_box(Vec3::from(b.min), Vec3::from(b.max), camera);
+    let rect = project(&before.union(&after_box));
+    s.mask_rects.clear();
+    s.mask_rects.extend(
+        mv.before_masked
+            .iter()
+            .zip(&s.after_masked)
+            .map(|(b, a)| project(b).union(project(a))),
+    );
     s.token = s.token.wrapping_add(1).max(1);
     let token = s.token;
     s.patched.clear();
@@ -455,6 +465,9 @@ fn retrace(
         origin: ctx.origin,
         before,
         after: after_box,
+        rect_before: project(&before),
+        rect_after: project(&after_box),
+        mask_rects: &s.mask_rects,
         token,
     };
     let (stats0, retraced) = {
@@ -690,6 +703,10 @@ struct Look<'a> {
     origin: Vec3A,
     before: Aabb,
     after: Aabb,
+    /// The pixels whose rays can meet `before`, `after`.
+    rect_before: PixelWindow,
+    rect_after: PixelWindow,
+    mask_rects: &'a [PixelWindow],
     token: u32,
 }
 
@@ -747,8 +764,17 @@ impl Look<'_> {
             for i in rect.x0..rect.x1 {
                 let ray = reference.rays.ray(camera, ctx.origin, i, j);
                 let dir = ray.direction;
-                let tb = before.intersect_ray(&ray);
-                let ta = after_box.intersect_ray(&ray);
+                // (A ray outside a box's projection misses it.)
+                let tb = if self.rect_before.contains(i, j) {
+                    before.intersect_ray(&ray)
+                } else {
+                    f32::INFINITY
+                };
+                let ta = if self.rect_after.contains(i, j) {
+                    after_box.intersect_ray(&ray)
+                } else {
+                    f32::INFINITY
+                };
                 if tb == f32::INFINITY && ta == f32::INFINITY {
                     continue;
                 }
@@ -817,8 +843,9 @@ impl Look<'_> {
                 }
                 for (m, (mask, _)) in reference.unoccluded.iter().enumerate() {
                     // Only the mask's own moved triangles can change its unoccluded pixels.
-                    if self.before_masked[m].intersect_ray(&ray) == f32::INFINITY
-                        && self.after_masked[m].intersect_ray(&ray) == f32::INFINITY
+                    if !self.mask_rects[m].contains(i, j)
+                        || self.before_masked[m].intersect_ray(&ray) == f32::INFINITY
+                            && self.after_masked[m].intersect_ray(&ray) == f32::INFINITY
                     {
                         continue;
                     }
