@@ -45,6 +45,9 @@ pub(super) struct Reference {
     pub(super) env: Vec<(f32, u32)>,
     /// Per pixel: character hit `(t, slot)`, `t = ∞` for none.
     pub(super) hit: Vec<(f32, u32)>,
+    /// Per pixel: whether its lit decision cast shadow rays (else the bounds alone
+    /// settled it, from its point, normal and albedo: nothing an occluder changes).
+    cast_shadows: Vec<bool>,
     pub(super) samples: SampleBuffer,
     /// Pixels whose lit/unlit decision cast shadow rays.
     pub(super) shadow_dependent: Vec<u32>,
@@ -200,6 +203,7 @@ pub(super) fn build_reference(
             && same_env
             && posed.rewritten.is_some()
             && r.hit.len() == n
+            && r.cast_shadows.len() == n
             && r.samples.part.len() == n
             && r.samples.lit.len() == n
     });
@@ -213,6 +217,8 @@ pub(super) fn build_reference(
         r.samples.resize(camera.width, camera.height);
         r.hit.clear();
         r.hit.resize(n, NO_HIT);
+        r.cast_shadows.clear();
+        r.cast_shadows.resize(n, false);
     }
     r.window = PixelWindow::of(set, camera);
     r.rays.cache(camera, r.window);
@@ -229,8 +235,9 @@ pub(super) fn build_reference(
         .zip(r.env.par_chunks_mut(w))
         .zip(r.hit.par_chunks_mut(w))
         .zip(r.env_known.par_chunks_mut(w))
+        .zip(r.cast_shadows.par_chunks_mut(w))
         .enumerate()
-        .map(|(j, ((((part, lit), env), hit), known))| {
+        .map(|(j, (((((part, lit), env), hit), known), cast))| {
             let jj = j as u32;
             if jj < rows.y0 || jj >= rows.y1 || req.cancel.is_cancelled() {
                 return (0u64, 0u64);
@@ -243,11 +250,16 @@ pub(super) fn build_reference(
                         hit[iu] = NO_HIT;
                         part[iu] = PART_BACKGROUND;
                         lit[iu] = false;
+                        cast[iu] = false;
                     }
                     continue;
                 }
                 let ray = rays.ray(camera, ctx.origin, i, jj);
                 let px = if last_window.contains(i, jj) && misses_rewritten(&ray) {
+                    // The same hit: decided by the bounds alone it is decided alike.
+                    if !cast[iu] {
+                        continue;
+                    }
                     let h = hit[iu];
                     let h = h.0.is_finite().then_some((h.0, h.1 as usize));
                     tracer.pixel_of(ray.direction, env[iu], h, Shading::Decide)
@@ -263,6 +275,7 @@ pub(super) fn build_reference(
                 hit[iu] = px.hit;
                 part[iu] = px.part;
                 lit[iu] = px.lit;
+                cast[iu] = px.shadow_rays > 0;
                 shadow += px.shadow_rays as u64;
             }
             req.cancel.finished(primary + shadow);
