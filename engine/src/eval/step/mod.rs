@@ -11,7 +11,8 @@
 //!
 //! How the 2W perturbations avoid most of the work:
 //! - the character BVH is a template built for an earlier reference pose and refit,
-//!   rebuilt when refitting has loosened it by [`REBUILD_AREA_RATIO`];
+//!   rebuilt when refitting has loosened it by [`REBUILD_AREA_RATIO`] (checked every
+//!   [`AREA_CHECK_EVERY`] references);
 //! - the reference pose θ is posed, skinned, refit and traced once; each pixel of the
 //!   character's window keeps its environment hit (kept from step to step while the
 //!   camera and the environment stay, so perturbations trace the small character BVH
@@ -144,6 +145,11 @@ fn shared_plan(scene: &Scene, units: &[WarpUnit], template: &Template) -> Arc<St
 /// Rebuild the template when the refit BVH's summed node area exceeds the fresh
 /// build's by this factor (traversal cost grows with it).
 pub const REBUILD_AREA_RATIO: f32 = 1.3;
+
+/// References between two checks of the summed node area (a pass over every node,
+/// 4 % of a small raster's reference): a rebuild comes at most this many frames less
+/// one late, which costs traversal time, never values.
+pub const AREA_CHECK_EVERY: u64 = 4;
 
 /// How the template is built: slower than a per-pose build, since every perturbation
 /// of every step until the next rebuild traces it. obvhs's medium build with more
@@ -528,10 +534,10 @@ impl StepEvaluator {
         // the template.
         let recycle = self.reference.posed.take();
         let (mut posed, mut pose_times) = scene.pose_character_reusing(pose, bvh, recycle);
-        let loose = self
-            .template
-            .as_ref()
-            .is_none_or(|t| posed.set.bvh_area() > REBUILD_AREA_RATIO * t.area);
+        let loose = self.template.as_ref().is_none_or(|t| {
+            self.generation.is_multiple_of(AREA_CHECK_EVERY)
+                && posed.set.bvh_area() > REBUILD_AREA_RATIO * t.area
+        });
         if loose {
             // Without a template θ was just built with the template's parameters.
             if !fresh {
