@@ -170,8 +170,13 @@ pub(super) fn pose_character(
             && o.model.len() == model.len()
             && o.vertices.len() == parts.character.meshes.len()
     });
+    // BVH slots rewritten by a partial re-pose (only their leaves are refit), in the
+    // buffer of the last pose's list.
+    let mut slots: Vec<u32> = Vec::new();
     let (mut dest, changed, mut old_vertices, mut refit, mut marks) = match old {
-        Some(o) => {
+        Some(mut o) => {
+            slots = o.rewritten.take().unwrap_or_default();
+            slots.clear();
             let changed: Vec<bool> = model.iter().zip(&o.model).map(|(a, b)| a != b).collect();
             // Every joint moved (a whole body's animation): posed whole, no per-vertex
             // checks.
@@ -198,8 +203,7 @@ pub(super) fn pose_character(
     let mut vertices = Vec::with_capacity(parts.character.meshes.len());
     let mut morphed = Vec::new();
     let mut k = 0;
-    // BVH slots rewritten by a partial re-pose (only their leaves are refit).
-    let mut slots: Vec<u32> = Vec::new();
+    // The boxes of the rewritten slots' leaves, before and after (from their refit).
     let mut bounds = Aabb::INVALID;
     for (mi, mesh) in parts.character.meshes.iter().enumerate() {
         let moved = mesh
