@@ -318,15 +318,7 @@ fn step_matches_naive_where_shadows_decide_what_is_perceived() {
         0.05,
     );
     // The pillar with τ raised so that both lights' shadows matter.
-    let changes = SceneChanges {
-        perception: Some(viswarp_engine::trace::Perception {
-            lighting_enabled: true,
-            ambient: 0.05,
-            tau: 0.12,
-        }),
-        ..SceneChanges::default()
-    };
-    let raised = sc_with(scene("pillar"), &changes);
+    let raised = pillar_where_shadows_decide();
     let (_, _) = check(
         "pillar τ=0.12",
         &raised,
@@ -340,6 +332,20 @@ fn step_matches_naive_where_shadows_decide_what_is_perceived() {
 
 fn sc_with(sc: &Scene, changes: &SceneChanges) -> Scene {
     sc.with_changes(changes).unwrap()
+}
+
+/// The pillar with ambient 0.05 and τ raised to 0.12, so that both lights' shadows
+/// decide what is perceived.
+fn pillar_where_shadows_decide() -> Scene {
+    let changes = SceneChanges {
+        perception: Some(viswarp_engine::trace::Perception {
+            lighting_enabled: true,
+            ambient: 0.05,
+            tau: 0.12,
+        }),
+        ..SceneChanges::default()
+    };
+    sc_with(scene("pillar"), &changes)
 }
 
 #[test]
@@ -712,15 +718,7 @@ fn a_reference_posed_over_the_last_one_retraces_only_what_moved() {
     // and one frame that repeats the last pose: each reference is posed over the last
     // one and re-traces only the pixels whose rays meet what the re-pose rewrote. Its
     // values, and its step's, equal the naive path's; a fresh evaluator traces more.
-    let changes = SceneChanges {
-        perception: Some(viswarp_engine::trace::Perception {
-            lighting_enabled: true,
-            ambient: 0.05,
-            tau: 0.12,
-        }),
-        ..SceneChanges::default()
-    };
-    let raised = sc_with(scene("pillar"), &changes);
+    let raised = pillar_where_shadows_decide();
     for (label, sc, clip) in [
         ("pillar τ=0.12", &raised, "wave_right"),
         ("dim room", scene("dim_room"), "wave_both"),
