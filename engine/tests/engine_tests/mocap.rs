@@ -212,3 +212,49 @@ fn mocap_cesium_traffic_wave_behind_a_pillar_absolute() {
     };
     assert!(ours.closure_from_frame_10 >= 0.6, "{ours:?}");
 }
+
+#[test]
+fn fast_and_naive_sessions_agree_frame_by_frame_on_third_party_rigs() {
+    // The step evaluator's shortcuts on rigs it was not built with: a pose written over
+    // the last one through the influence lists, a reference re-traced only where its
+    // re-pose moved, searches of the moved leaves from where they branch. CesiumMan on
+    // a CMU clip, and RobotExpressive with its morph targets and rigid meshes, each
+    // frame of a fast session equal to the naive session's.
+    use viswarp_engine::control::ControllerParams;
+    use viswarp_engine::session::{SessionConfig, TargetFeature, WarpSession};
+    let Some(assets) = assets() else {
+        return;
+    };
+    for id in ["cesium-131_01-fence-maximize", "robot-wave-pillar-absolute"] {
+        let s = mocap::find(id).unwrap();
+        let setup = s.setup(assets).unwrap();
+        let scene = &setup.scene;
+        let config = SessionConfig {
+            units: viswarp_engine::scenarios::units(scene, &setup.units).unwrap(),
+            targets: vec![TargetFeature {
+                query: setup.query,
+                target: Target::new(TargetKind::Maximize),
+            }],
+            params: ControllerParams::default(),
+            mode: Mode::Viswarp,
+            report_unwarped: true,
+        };
+        let mut fast = WarpSession::new(config.clone()).unwrap();
+        let mut slow = WarpSession::new(config).unwrap();
+        slow.set_naive(true);
+        let mut moved = 0.0f64;
+        for (f, m) in setup.poses.iter().take(8).enumerate() {
+            let a = fast.frame(scene, m, &setup.camera).unwrap();
+            let b = slow.frame(scene, m, &setup.camera).unwrap();
+            assert_eq!(a.omega, b.omega, "{id} frame {f}: ω");
+            assert_eq!(a.s, b.s, "{id} frame {f}: s");
+            assert_eq!(a.unwarped, b.unwarped, "{id} frame {f}: unwarped");
+            moved = moved.max(a.omega.iter().fold(0.0, |x, w| x.max(w.abs())));
+        }
+        assert!(
+            moved > 0.01,
+            "{id}: the controller must have warped (max |ω| {moved})"
+        );
+        println!("{id}: 8 frames equal, max |ω| {moved:.3}");
+    }
+}
