@@ -343,7 +343,7 @@ pub(super) fn pose_character(
             vertices,
             set,
             rewritten: (!whole).then_some(slots),
-            rewritten_bounds: if whole { Aabb::INVALID } else { bounds },
+            rewritten_bounds: bounds,
             refit,
             marks,
         },

@@ -115,23 +115,9 @@ impl PixelTracer<'_> {
         candidate: (f32, u32),
         shading: Shading,
     ) -> PixelHit {
-        let character = self.character;
-        let hit = if candidate.0 < env.0 {
-            Some(
-                character
-                    .closest_hit_along(Ray {
-                        tmax: candidate.0,
-                        ..*ray
-                    })
-                    .unwrap_or((candidate.0, candidate.1 as usize)),
-            )
-        } else {
-            character.closest_hit_along(Ray {
-                tmax: env.0,
-                ..*ray
-            })
-        };
-        self.pixel_of(ray.direction, env, hit, shading)
+        self.trace_searching(ray, env, candidate, shading, |r| {
+            self.character.closest_hit_along(r)
+        })
     }
 
     /// [`PixelTracer::trace_along`] of a ray whose closest character hit is known to be
@@ -146,10 +132,24 @@ impl PixelTracer<'_> {
         moved: MarkedTree<'_>,
         shading: Shading,
     ) -> PixelHit {
+        self.trace_searching(ray, env, candidate, shading, |r| {
+            self.character.closest_hit_marked_along(moved, r)
+        })
+    }
+
+    /// The pixel whose closest character hit is what `search` finds in front of both
+    /// `candidate` and `env`, else `candidate` when it is in front of `env`.
+    #[inline(always)]
+    fn trace_searching(
+        &self,
+        ray: &Ray,
+        env: (f32, u32),
+        candidate: (f32, u32),
+        shading: Shading,
+        search: impl FnOnce(Ray) -> Option<(f32, usize)>,
+    ) -> PixelHit {
         let tmax = candidate.0.min(env.0);
-        let hit = self
-            .character
-            .closest_hit_marked_along(moved, Ray { tmax, ..*ray })
+        let hit = search(Ray { tmax, ..*ray })
             .or((candidate.0 < env.0).then_some((candidate.0, candidate.1 as usize)));
         self.pixel_of(ray.direction, env, hit, shading)
     }

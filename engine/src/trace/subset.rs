@@ -280,21 +280,14 @@ impl TriangleSet {
         let Some(bvh) = self.bvh.as_ref() else {
             return false;
         };
-        if node_parts.len() != bvh.nodes.len() {
-            return self.hits_any_in(ray.origin, ray.direction, mask);
-        }
-        let keep = |i: usize| node_parts[i].intersects(mask);
+        // Parts of another topology's nodes (a wrong length) do not prune.
+        let prune = node_parts.len() == bvh.nodes.len();
+        let keep = |i: usize| !prune || node_parts[i].intersects(mask);
         self.any_hit_below(ray, 0, keep, |k| mask.contains(self.part[k]))
     }
 
-    /// Whether a triangle of the marked leaves meets the segment `origin + t·dir`,
-    /// `t ∈ [0, tmax)` (a shadow segment: [`TriangleSet::occluded`] over those leaves).
-    #[inline]
-    pub fn occluded_marked(&self, marked: &BitSet, origin: Vec3A, dir: Vec3A, tmax: f32) -> bool {
-        self.occluded_marked_along(self.marked_tree(marked), &Ray::new(origin, dir, 0.0, tmax))
-    }
-
-    /// [`TriangleSet::occluded_marked`] of a segment already made as a ray, over a
+    /// Whether a triangle of the marked leaves meets the segment `ray` (a shadow segment,
+    /// `t ∈ [0, tmax)`: [`TriangleSet::occluded_along`] over those leaves), over a
     /// marked tree of this set's topology.
     #[inline]
     pub fn occluded_marked_along(&self, marked: MarkedTree<'_>, ray: &Ray) -> bool {

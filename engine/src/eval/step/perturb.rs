@@ -395,14 +395,12 @@ fn moved_leaf_bounds(reference: &Reference, fp: &Footprint, s: &mut Scratch) -> 
     let Some(bvh) = s.set.bvh.as_ref() else {
         return after;
     };
-    let node_parts = &reference.node_parts[..];
+    // Parts of another topology's nodes (a wrong length) do not narrow.
+    let node_parts = Some(&reference.node_parts[..]).filter(|p| p.len() == bvh.nodes.len());
     for &l in &fp.leaves {
         let b = *bvh.nodes[l as usize].aabb();
         after = after.union(&b);
-        // Parts of another topology's nodes (a wrong length) do not narrow.
-        let parts = node_parts
-            .get(l as usize)
-            .filter(|_| node_parts.len() == bvh.nodes.len());
+        let parts = node_parts.map(|p| &p[l as usize]);
         for ((mask, _), a) in reference.unoccluded.iter().zip(s.after_masked.iter_mut()) {
             if parts.is_none_or(|p| p.intersects(mask)) {
                 *a = a.union(&b);
@@ -439,7 +437,9 @@ fn retrace(
     let before = inflated(mv.before);
     let after_box = inflated(after);
     let project = |b: &Aabb| PixelWindow::of_box(Vec3::from(b.min), Vec3::from(b.max), camera);
-    let rect = project(&before.union(&after_box));
+    let (rect_before, rect_after) = (project(&before), project(&after_box));
+    // A pixel outside both projections meets neither box: nothing to re-trace there.
+    let rect = rect_before.union(rect_after);
     s.mask_rects.clear();
     s.mask_rects.extend(
         mv.before_masked
@@ -465,8 +465,8 @@ fn retrace(
         origin: ctx.origin,
         before,
         after: after_box,
-        rect_before: project(&before),
-        rect_after: project(&after_box),
+        rect_before,
+        rect_after,
         mask_rects: &s.mask_rects,
         token,
     };
@@ -516,7 +516,7 @@ fn retrace(
                 jobs.push((band, part, lit, stamp, unocc));
                 lists.push((Vec::new(), Vec::new()));
             }
-            let tallies: Vec<(TraceStats, u64)> = jobs
+            let tally = jobs
                 .into_par_iter()
                 .zip(lists.par_iter_mut())
                 .map(|((band, part, lit, stamp, unoccluded), (patched, iso))| {
@@ -531,14 +531,12 @@ fn retrace(
                     };
                     look.rows(&mut rows, band)
                 })
-                .collect();
+                .reduce(|| (TraceStats::default(), 0), |a, b| (a.0 + b.0, a.1 + b.1));
             for (patched, iso) in &lists {
                 s.patched.extend_from_slice(patched);
                 s.iso_patched.extend_from_slice(iso);
             }
-            tallies
-                .into_iter()
-                .fold((TraceStats::default(), 0), |a, b| (a.0 + b.0, a.1 + b.1))
+            tally
         }
     };
     stats += stats0;

@@ -93,12 +93,10 @@ pub(super) struct Reference {
     traced: Option<Traced>,
 }
 
-/// A finished reference trace: for which scene build and camera, over which window, and
-/// each unoccluded mask's window.
+/// A finished reference trace: for which scene build, and each unoccluded mask's
+/// window (its camera is `env_for`'s, its window `window`).
 struct Traced {
     scene: u64,
-    camera: Camera,
-    window: PixelWindow,
     within: Vec<PixelWindow>,
 }
 
@@ -199,7 +197,6 @@ pub(super) fn build_reference(
     // as then, and is only shaded again (an occluder may have moved).
     let last = r.traced.take().filter(|t| {
         t.scene == scene.build_id()
-            && t.camera == *camera
             && same_env
             && posed.rewritten.is_some()
             && r.hit.len() == n
@@ -209,10 +206,14 @@ pub(super) fn build_reference(
     });
     // (An empty box would meet every ray in the slab test: nothing rewritten, no box.)
     let b = posed.rewritten_bounds;
-    let rewritten = b.min.cmple(b.max).all().then(|| inflated(b));
+    let rewritten = b.valid().then(|| inflated(b));
     let misses_rewritten =
         |ray: &Ray| rewritten.is_none_or(|b| b.intersect_ray(ray) == f32::INFINITY);
-    let last_window = last.as_ref().map_or(PixelWindow::EMPTY, |t| t.window);
+    let last_window = if last.is_some() {
+        r.window
+    } else {
+        PixelWindow::EMPTY
+    };
     if last.is_none() {
         r.samples.resize(camera.width, camera.height);
         r.hit.clear();
@@ -389,8 +390,6 @@ pub(super) fn build_reference(
     if !req.cancel.is_cancelled() {
         r.traced = Some(Traced {
             scene: scene.build_id(),
-            camera: *camera,
-            window,
             within: withins,
         });
     }
@@ -422,16 +421,15 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
     };
     let w = camera.width as usize;
     let window = r.window;
-    // Which pixels' decisions an occluder could change: those that cast shadow rays.
-    // Re-deciding is cheap next to tracing, so find them again rather than storing
-    // counts per pixel during the parallel pass.
+    // Which pixels' decisions an occluder could change: among those that cast shadow
+    // rays (`cast_shadows`), the ones the bounds alone leave undecided.
     let set = &r.posed.as_ref().expect("reference built").set;
     r.shadow_dependent.clear();
     r.shadow_occlusion.clear();
     r.shadow_segments.clear();
     let cache_occlusion = scene.lights.len() <= CACHED_SHADOW_LIGHTS;
     if scene.perception.lighting_enabled && scene.lights.iter().any(|l| l.casts_shadows) {
-        let (hits, rays) = (&r.hit, &r.rays);
+        let (hits, rays, cast) = (&r.hit, &r.rays, &r.cast_shadows);
         let rows: Vec<Vec<u32>> = (window.y0..window.y1)
             .into_par_iter()
             .map(|j| {
@@ -439,7 +437,7 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
                 for i in window.x0..window.x1 {
                     let k = (j as usize) * w + i as usize;
                     let (t, slot) = hits[k];
-                    if !t.is_finite() {
+                    if !t.is_finite() || !cast[k] {
                         continue;
                     }
                     let dir = rays.ray(camera, ctx.origin, i, j).direction;
