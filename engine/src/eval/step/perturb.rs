@@ -2,7 +2,7 @@
 //! geometry, or, for a lone worker, the reference's own, lent): partial forward
 //! kinematics, re-skinning and refitting only what the unit moves, re-tracing only pixels
 //! whose rays can meet it, then the features, and the restore from the saved values.
-use super::plan::{Corners, Footprint, StepPlan};
+use super::plan::{Footprint, StepPlan};
 use super::reference::Reference;
 use super::StageTimes;
 use super::{inflated, Ctx, StepRequest, Tally};
@@ -371,14 +371,16 @@ fn skin_vertices(req: &StepRequest, posed: &PosedCharacter, fp: &Footprint, s: &
 #[inline(never)]
 fn rewrite_triangles(req: &StepRequest, fp: &Footprint, s: &mut Scratch) {
     let scene = req.scene;
-    let (vertices, set) = (&s.vertices, &mut s.set);
-    for &(slot, corners) in &fp.triangles {
-        set.tris[slot as usize] = match corners {
-            Corners::Mesh { mesh, corners } => triangle_over(&vertices[mesh as usize], &corners),
-            Corners::Prop { prop, tri } => scene.props[prop as usize]
-                .model
-                .triangle(s.prop_xf[prop as usize], tri as usize),
-        };
+    let tris = &mut s.set.tris;
+    for (list, vertices) in fp.mesh_triangles.iter().zip(&s.vertices) {
+        for &(slot, corners) in list {
+            tris[slot as usize] = triangle_over(vertices, &corners);
+        }
+    }
+    for &(slot, prop, tri) in &fp.prop_triangles {
+        tris[slot as usize] = scene.props[prop as usize]
+            .model
+            .triangle(s.prop_xf[prop as usize], tri as usize);
     }
 }
 

@@ -29,6 +29,11 @@ pub(super) struct Footprint {
     pub(super) inputs: Vec<(u32, Corners)>,
     /// Moved triangles by BVH slot of the bound template, with their corners.
     pub(super) triangles: Vec<(u32, Corners)>,
+    /// `triangles` of each character mesh, `(slot, corners)` in slot order: what a
+    /// move rewrites, one mesh's vertices at a time.
+    pub(super) mesh_triangles: Vec<Vec<(u32, [u32; 3])>>,
+    /// `triangles` of props, `(slot, prop, triangle)` in slot order.
+    pub(super) prop_triangles: Vec<(u32, u32, u32)>,
     /// The BVH slots of `triangles`.
     pub(super) moved: BitSet,
     /// BVH leaves holding a moved slot.
@@ -54,6 +59,12 @@ impl Footprint {
         self.props.clone_from(&other.props);
         self.inputs.clone_from(&other.inputs);
         self.triangles.clone_from(&other.triangles);
+        self.mesh_triangles
+            .resize_with(other.mesh_triangles.len(), Vec::new);
+        for (d, s) in self.mesh_triangles.iter_mut().zip(&other.mesh_triangles) {
+            d.clone_from(s);
+        }
+        self.prop_triangles.clone_from(&other.prop_triangles);
         self.moved.copy_from(&other.moved);
         self.leaves.clone_from(&other.leaves);
         self.inner.clone_from(&other.inner);
@@ -63,6 +74,21 @@ impl Footprint {
     #[inline]
     pub(super) fn moves_slot(&self, slot: u32) -> bool {
         self.moved.contains(slot as usize)
+    }
+
+    /// Fills `mesh_triangles` and `prop_triangles` from `triangles`.
+    fn group_triangles(&mut self, meshes: usize) {
+        self.mesh_triangles.resize_with(meshes, Vec::new);
+        self.mesh_triangles.iter_mut().for_each(Vec::clear);
+        self.prop_triangles.clear();
+        for &(slot, c) in &self.triangles {
+            match c {
+                Corners::Mesh { mesh, corners } => {
+                    self.mesh_triangles[mesh as usize].push((slot, corners))
+                }
+                Corners::Prop { prop, tri } => self.prop_triangles.push((slot, prop, tri)),
+            }
+        }
     }
 }
 
@@ -207,6 +233,7 @@ impl StepPlan {
             );
             // Slot order: rewriting and restoring triangles then walks memory forward.
             fp.triangles.sort_unstable_by_key(|&(slot, _)| slot);
+            fp.group_triangles(self.character.meshes.len());
             fp.moved.reset(n_slots);
             fp.nodes.reset(nodes);
             fp.leaves.clear();
@@ -305,6 +332,7 @@ impl StepPlan {
         }
         out.triangles.sort_unstable_by_key(|&(slot, _)| slot);
         out.triangles.dedup_by_key(|&mut (slot, _)| slot);
+        out.group_triangles(meshes);
         if out.from == usize::MAX {
             out.from = self.character.skeleton.len();
         }
