@@ -238,6 +238,16 @@ impl PixelWindow {
         x >= self.x0 && x < self.x1 && y >= self.y0 && y < self.y1
     }
 
+    /// Row `y`'s columns `[x0, x1)` in this window: empty (`x0 == x1`) off its rows.
+    #[inline]
+    pub fn row_span(&self, y: u32) -> (u32, u32) {
+        if y >= self.y0 && y < self.y1 {
+            (self.x0, self.x1)
+        } else {
+            (0, 0)
+        }
+    }
+
     pub fn pixel_count(&self) -> u64 {
         (self.x1.saturating_sub(self.x0) as u64) * (self.y1.saturating_sub(self.y0) as u64)
     }

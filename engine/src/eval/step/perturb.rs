@@ -761,16 +761,39 @@ impl Look<'_> {
             if req.cancel.is_cancelled() {
                 break;
             }
-            for i in rect.x0..rect.x1 {
-                let ray = reference.rays.ray(camera, ctx.origin, i, j);
+            // The row's pixels inside a box's projection (a ray outside it misses the
+            // box), and inside the reference's window.
+            let (bx0, bx1) = self.rect_before.row_span(j);
+            let (ax0, ax1) = self.rect_after.row_span(j);
+            let (x0, x1) = match (bx0 < bx1, ax0 < ax1) {
+                (true, true) => (bx0.min(ax0), bx1.max(ax1)),
+                (true, false) => (bx0, bx1),
+                (false, true) => (ax0, ax1),
+                (false, false) => continue,
+            };
+            let (wx0, wx1) = reference.window.row_span(j);
+            let cached = reference.rays.row(j);
+            for i in x0.max(rect.x0)..x1.min(rect.x1) {
+                let ray = match cached {
+                    Some((cx, row)) if i >= cx && ((i - cx) as usize) < row.len() => {
+                        let (direction, inv_direction) = row[(i - cx) as usize];
+                        Ray {
+                            origin: ctx.origin,
+                            direction,
+                            inv_direction,
+                            tmin: 0.0,
+                            tmax: f32::INFINITY,
+                        }
+                    }
+                    _ => reference.rays.ray(camera, ctx.origin, i, j),
+                };
                 let dir = ray.direction;
-                // (A ray outside a box's projection misses it.)
-                let tb = if self.rect_before.contains(i, j) {
+                let tb = if i >= bx0 && i < bx1 {
                     before.intersect_ray(&ray)
                 } else {
                     f32::INFINITY
                 };
-                let ta = if self.rect_after.contains(i, j) {
+                let ta = if i >= ax0 && i < ax1 {
                     after_box.intersect_ray(&ray)
                 } else {
                     f32::INFINITY
@@ -779,7 +802,7 @@ impl Look<'_> {
                     continue;
                 }
                 let idx = j as usize * w + i as usize;
-                let in_reference = reference.window.contains(i, j);
+                let in_reference = i >= wx0 && i < wx1;
                 let (ref_hit, ref_env) = if in_reference {
                     (reference.hit[idx], reference.env[idx])
                 } else {

@@ -138,6 +138,19 @@ impl PrimaryRays {
             });
     }
 
+    /// Row `j`'s cached rays, `(direction, inverse direction)` pixel after pixel from
+    /// the column returned; `None` off the cache.
+    #[inline]
+    pub(super) fn row(&self, j: u32) -> Option<(u32, &[(Vec3A, Vec3A)])> {
+        let (_, win) = self.of.as_ref()?;
+        if self.rays.is_empty() || j < win.y0 || j >= win.y1 {
+            return None;
+        }
+        let w = (win.x1 - win.x0) as usize;
+        let k = (j - win.y0) as usize * w;
+        Some((win.x0, &self.rays[k..k + w]))
+    }
+
     /// The primary ray through pixel `(i, j)` of `camera` (at `origin`, its position),
     /// `t` in `[0, ∞)`: from the cache inside its window, else computed (the same
     /// values).
