@@ -175,43 +175,47 @@ impl TriangleSet {
             leaf(root, &mut ray);
             return best;
         }
-        let box_t = |i: usize, ray: &Ray| {
+        let box_t = |i: usize, node: &Bvh2Node, ray: &Ray| {
             if marked.contains(i) {
-                nodes[i].aabb().intersect_ray(ray)
+                node.aabb().intersect_ray(ray)
             } else {
                 f32::INFINITY
+            }
+        };
+        // Whether to descend into child `node` met at `t`: a leaf met is tested at once.
+        let mut descend = |node: &Bvh2Node, t: f32, ray: &mut Ray| {
+            t < ray.tmax && {
+                let is_leaf = node.is_leaf();
+                if is_leaf {
+                    leaf(node, ray);
+                }
+                !is_leaf
             }
         };
         let mut top = 0usize;
         let mut pair = root.first_index as usize;
         loop {
-            let (mut near, mut far) = (pair, pair + 1);
-            let (mut near_t, mut far_t) = (box_t(near, &ray), box_t(far, &ray));
-            if near_t > far_t {
-                std::mem::swap(&mut near_t, &mut far_t);
-                std::mem::swap(&mut near, &mut far);
-            }
-            // Whether to descend into child `i` met at `t`: a leaf met is tested at once.
-            let mut descend = |i: usize, t: f32, ray: &mut Ray| {
-                t < ray.tmax && {
-                    let is_leaf = nodes[i].is_leaf();
-                    if is_leaf {
-                        leaf(&nodes[i], ray);
-                    }
-                    !is_leaf
-                }
+            // A pair past the nodes (no sane build has one) ends the search.
+            let Some([a, b]) = nodes.get(pair..pair + 2).map(|k| [&k[0], &k[1]]) else {
+                return best;
+            };
+            let (ta, tb) = (box_t(pair, a, &ray), box_t(pair + 1, b, &ray));
+            let (near, far, near_t, far_t) = if ta > tb {
+                (b, a, tb, ta)
+            } else {
+                (a, b, ta, tb)
             };
             let go_near = descend(near, near_t, &mut ray);
             // `ray.tmax` may have shrunk in the near leaf, as in obvhs.
             let go_far = descend(far, far_t, &mut ray);
             pair = match (go_near, go_far) {
                 (true, true) => {
-                    stack[top] = nodes[far].first_index;
+                    stack[top] = far.first_index;
                     top += 1;
-                    nodes[near].first_index as usize
+                    near.first_index as usize
                 }
-                (true, false) => nodes[near].first_index as usize,
-                (false, true) => nodes[far].first_index as usize,
+                (true, false) => near.first_index as usize,
+                (false, true) => far.first_index as usize,
                 (false, false) => {
                     if top == 0 {
                         return best;
