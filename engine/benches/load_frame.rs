@@ -21,7 +21,7 @@
 use std::time::Instant;
 use viswarp_engine::cancel::Cancel;
 use viswarp_engine::control::{ControllerParams, Target, TargetKind};
-use viswarp_engine::eval::{evaluate, FeatureQuery, StepEvaluator, StepRequest};
+use viswarp_engine::eval::{evaluate, FeatureQuery, PoseValues, StepEvaluator, StepRequest};
 use viswarp_engine::features::FeatureKind;
 use viswarp_engine::rig::{apply_units, standard_units, MorphWeights, Transform, WarpUnit};
 use viswarp_engine::scene::library::AssetLibrary;
@@ -123,6 +123,29 @@ fn many_sessions(scene: &Scene, cam: &Camera, rounds: usize) -> Vec<f64> {
     wall
 }
 
+/// One frame's fixed cost: the reference θ, then the unwarped pose measured from it,
+/// with their milliseconds (a function of its own, so that a profile can collect only
+/// it: `callgrind --toggle-collect='load_frame::fixed_frame'`).
+#[inline(never)]
+fn fixed_frame(
+    ev: &mut StepEvaluator,
+    req: &StepRequest,
+    zero: &[f64],
+) -> (PoseValues, PoseValues, f64, f64) {
+    let t = Instant::now();
+    let at = ev.evaluate_pose(req).unwrap();
+    let t_ref = t.elapsed().as_secs_f64() * 1e3;
+    let t = Instant::now();
+    let u = ev
+        .evaluate_pose(&StepRequest {
+            omega: zero,
+            ..*req
+        })
+        .unwrap();
+    let t_unwarped = t.elapsed().as_secs_f64() * 1e3;
+    (at, u, t_ref, t_unwarped)
+}
+
 fn main() {
     let quick = std::env::var_os("VISWARP_BENCH_QUICK").is_some();
     let parts = std::env::var("VISWARP_LOAD_FRAME_PARTS")
@@ -192,12 +215,7 @@ fn main() {
                 previous: None,
                 cancel: Cancel::never(),
             };
-            let t = Instant::now();
-            let at = ev.evaluate_pose(&req).unwrap();
-            let t_ref = t.elapsed().as_secs_f64() * 1e3;
-            let t = Instant::now();
-            let u = ev.evaluate_pose(&StepRequest { omega: &zero, ..req }).unwrap();
-            let t_unwarped = t.elapsed().as_secs_f64() * 1e3;
+            let (at, u, t_ref, t_unwarped) = fixed_frame(&mut ev, &req, &zero);
             assert!(u.partial, "frame {f}: the unwarped pose starts from the reference");
             if f % 10 == 0 {
                 // Exact: the naive path gives the same values.

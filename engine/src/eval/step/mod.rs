@@ -337,6 +337,40 @@ fn inflated(b: Aabb) -> Aabb {
     }
 }
 
+/// The union of the boxes of BVH leaves `leaves` of `set`, overall (returned) and, into
+/// `masked` (one box per visibility mask of `masks`, not inflated), over the leaves
+/// holding a part of each mask by `node_parts` (of another topology: every leaf).
+/// A leaf holds what it holds of a footprint's triangles and maybe a few others, so
+/// these bound them a little loosely, which every use (a filter in front of exact
+/// tests) allows.
+fn leaf_bounds(
+    set: &TriangleSet,
+    leaves: &[u32],
+    node_parts: &[PartMask],
+    masks: &[(PartMask, Vec<bool>)],
+    masked: &mut Vec<Aabb>,
+) -> Aabb {
+    let mut all = Aabb::INVALID;
+    masked.clear();
+    masked.resize(masks.len(), Aabb::INVALID);
+    let Some(bvh) = set.bvh.as_ref() else {
+        return all;
+    };
+    // Parts of another topology's nodes (a wrong length) do not narrow.
+    let node_parts = Some(node_parts).filter(|p| p.len() == bvh.nodes.len());
+    for &l in leaves {
+        let b = *bvh.nodes[l as usize].aabb();
+        all = all.union(&b);
+        let parts = node_parts.map(|p| &p[l as usize]);
+        for ((mask, _), m) in masks.iter().zip(masked.iter_mut()) {
+            if parts.is_none_or(|p| p.intersects(mask)) {
+                *m = m.union(&b);
+            }
+        }
+    }
+    all
+}
+
 impl StepEvaluator {
     pub fn new() -> StepEvaluator {
         StepEvaluator {

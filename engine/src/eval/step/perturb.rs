@@ -5,7 +5,7 @@
 use super::plan::{Footprint, StepPlan};
 use super::reference::Reference;
 use super::StageTimes;
-use super::{inflated, Ctx, StepRequest, Tally};
+use super::{inflated, leaf_bounds, Ctx, StepRequest, Tally};
 use crate::features::{feature_for, PixelTally};
 use crate::ms;
 use crate::rig::{apply_units, local_to_model, skin_vertex_a_of, Transform};
@@ -384,31 +384,17 @@ fn rewrite_triangles(req: &StepRequest, fp: &Footprint, s: &mut Scratch) {
     }
 }
 
-/// The refit moved leaves' boxes, overall and (inflated) per visibility mask, over the
-/// leaves holding a part of it: each leaf holds its moved triangles and maybe a few
-/// that did not move, so these bound what moved a little loosely, which every use of
-/// them (a filter in front of exact tests) allows.
+/// The refit moved leaves' boxes, overall and (inflated) per visibility mask
+/// ([`leaf_bounds`]).
 #[inline(never)]
 fn moved_leaf_bounds(reference: &Reference, fp: &Footprint, s: &mut Scratch) -> Aabb {
-    let mut after = Aabb::INVALID;
-    s.after_masked.clear();
-    s.after_masked
-        .resize(reference.unoccluded.len(), Aabb::INVALID);
-    let Some(bvh) = s.set.bvh.as_ref() else {
-        return after;
-    };
-    // Parts of another topology's nodes (a wrong length) do not narrow.
-    let node_parts = Some(&reference.node_parts[..]).filter(|p| p.len() == bvh.nodes.len());
-    for &l in &fp.leaves {
-        let b = *bvh.nodes[l as usize].aabb();
-        after = after.union(&b);
-        let parts = node_parts.map(|p| &p[l as usize]);
-        for ((mask, _), a) in reference.unoccluded.iter().zip(s.after_masked.iter_mut()) {
-            if parts.is_none_or(|p| p.intersects(mask)) {
-                *a = a.union(&b);
-            }
-        }
-    }
+    let after = leaf_bounds(
+        &s.set,
+        &fp.leaves,
+        &reference.node_parts,
+        &reference.unoccluded,
+        &mut s.after_masked,
+    );
     for a in s.after_masked.iter_mut() {
         *a = inflated(*a);
     }

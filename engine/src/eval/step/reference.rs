@@ -5,7 +5,7 @@
 //! and their segments, each unit's moved bounds).
 use super::plan::StepPlan;
 use super::StageTimes;
-use super::{inflated, Ctx, StepRequest, StepValues};
+use super::{inflated, leaf_bounds, Ctx, StepRequest, StepValues};
 use crate::features::{feature_for, FeatureInput, PixelTally};
 use crate::ms;
 use crate::scene::PosedCharacter;
@@ -62,7 +62,7 @@ pub(super) struct Reference {
     pub(super) shadow_segments: Vec<Ray>,
     /// Per distinct visibility mask, its unoccluded pixels.
     pub(super) unoccluded: Vec<(PartMask, Vec<bool>)>,
-    /// Per unit, its moved triangles' bounds at θ.
+    /// Per unit, its moved triangles' bounds at θ (their leaves' boxes: [`leaf_bounds`]).
     pub(super) before: Vec<Aabb>,
     /// Per BVH node of the template, the parts below it.
     pub(super) node_parts: Arc<Vec<PartMask>>,
@@ -512,7 +512,7 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
     if !cache_occlusion {
         r.shadow_occlusion.clear();
     }
-    // Each unit's moved bounds at θ, overall and per visibility mask (one pass each).
+    // Each unit's moved bounds at θ, overall and per visibility mask: its leaves' boxes.
     let masks = &r.unoccluded;
     // A footprint is a function of its joints: units on the same joints (a unit's axes)
     // share their bounds.
@@ -524,6 +524,7 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
                 .unwrap_or(k)
         })
         .collect();
+    let node_parts = &r.node_parts;
     let (mut before, mut before_masked): (Vec<Aabb>, Vec<Vec<Aabb>>) = plan
         .footprints
         .par_iter()
@@ -532,17 +533,8 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
             if first_of[k] != k {
                 return (Aabb::INVALID, Vec::new());
             }
-            let mut all = Aabb::INVALID;
-            let mut masked = vec![Aabb::INVALID; masks.len()];
-            for &(slot, _) in &fp.triangles {
-                let b = set.tris[slot as usize].aabb();
-                all = all.union(&b);
-                for ((mask, _), m) in masks.iter().zip(masked.iter_mut()) {
-                    if mask.contains(set.part[slot as usize]) {
-                        *m = m.union(&b);
-                    }
-                }
-            }
+            let mut masked = Vec::new();
+            let all = leaf_bounds(set, &fp.leaves, node_parts, masks, &mut masked);
             (all, masked.into_iter().map(inflated).collect())
         })
         .unzip();
