@@ -635,7 +635,7 @@ impl StepEvaluator {
                 if req.cancel.is_cancelled() {
                     break;
                 }
-                let (k, sign) = (j / 2, if j % 2 == 0 { 1.0 } else { -1.0 });
+                let (k, sign) = (plan.by_cost[j / 2], if j % 2 == 0 { 1.0 } else { -1.0 });
                 let r = perturb::perturb(plan, &self.reference, &mut s, req, k, sign, out);
                 total = combine(total, r);
             }
@@ -647,9 +647,13 @@ impl StepEvaluator {
             let reference = &self.reference;
             let tally = self
                 .outputs
-                .par_chunks_mut(q.max(1))
+                // One task per unit (its ±h), dealt out one at a time in the plan's cost
+                // order: the workers finish together.
+                .par_chunks_mut(2 * q.max(1))
+                .with_max_len(1)
                 .enumerate()
-                .map(|(j, out)| {
+                .map(|(p, out)| {
+                    let k = plan.by_cost[p];
                     if req.cancel.is_cancelled() {
                         return Tally::default();
                     }
@@ -657,8 +661,13 @@ impl StepEvaluator {
                     let mut s = scratch[slot].lock().unwrap_or_else(|e| e.into_inner());
                     s.sync(reference, req, generation);
                     s.sync_geometry(reference, generation);
-                    let (k, sign) = (j / 2, if j % 2 == 0 { 1.0 } else { -1.0 });
-                    perturb::perturb(plan, reference, &mut s, req, k, sign, out)
+                    // A unit's −h runs where its +h did, over the +h's geometry.
+                    let (plus, minus) = out.split_at_mut(q);
+                    let r = perturb::perturb(plan, reference, &mut s, req, k, 1.0, plus);
+                    combine(
+                        r,
+                        perturb::perturb(plan, reference, &mut s, req, k, -1.0, minus),
+                    )
                 })
                 .reduce(Tally::default, combine);
             // Each copy is θ's again for the next step's incremental sync.
@@ -675,11 +684,13 @@ impl StepEvaluator {
         values.retraced_pixels = retraced;
         values.s_plus = vec![0.0; w * q];
         values.s_minus = vec![0.0; w * q];
-        for k in 0..w {
+        // Moves ran in the plan's cost order: position p holds unit `by_cost[p]`.
+        for p in 0..w {
+            let k = plan.by_cost[p];
             values.s_plus[k * q..(k + 1) * q]
-                .copy_from_slice(&self.outputs[2 * k * q..(2 * k + 1) * q]);
+                .copy_from_slice(&self.outputs[2 * p * q..(2 * p + 1) * q]);
             values.s_minus[k * q..(k + 1) * q]
-                .copy_from_slice(&self.outputs[(2 * k + 1) * q..(2 * k + 2) * q]);
+                .copy_from_slice(&self.outputs[(2 * p + 1) * q..(2 * p + 2) * q]);
         }
         values.times.wall_ms = ms(t0);
         Ok(values)

@@ -96,6 +96,10 @@ impl Footprint {
 /// topology the step evaluator refits. Built once, re-bound when that BVH is rebuilt.
 pub struct StepPlan {
     pub(super) footprints: Vec<Footprint>,
+    /// The units, the ones moving most triangles first (units on the same joints stay
+    /// side by side): the order their moves are dealt to workers in, so that the last
+    /// ones left are the cheapest.
+    pub(super) by_cost: Vec<usize>,
     /// Held, so that its address cannot be reused by another character.
     pub(super) character: Arc<crate::scene::CharacterModel>,
     pub(super) prop_joints: Vec<usize>,
@@ -125,7 +129,7 @@ impl StepPlan {
     pub fn new(scene: &Scene, units: &[WarpUnit]) -> StepPlan {
         let character = &scene.character;
         let skel = &character.skeleton;
-        let footprints = units
+        let footprints: Vec<Footprint> = units
             .iter()
             .map(|unit| {
                 let mut moved_joint = vec![false; skel.len()];
@@ -199,6 +203,7 @@ impl StepPlan {
             })
             .collect();
         StepPlan {
+            by_cost: (0..footprints.len()).collect(),
             footprints,
             character: scene.character.clone(),
             prop_joints: scene.props.iter().map(|p| p.joint).collect(),
@@ -253,6 +258,11 @@ impl StepPlan {
                 fp.nodes.insert(i);
             }
         }
+        self.by_cost.clear();
+        self.by_cost.extend(0..self.footprints.len());
+        let fps = &self.footprints;
+        self.by_cost
+            .sort_by_key(|&k| std::cmp::Reverse(fps[k].triangles.len()));
         self.bound_to = template.topology;
         self.slots = n_slots;
         self.topology = topology;
