@@ -421,10 +421,7 @@ impl TriangleSet {
         bvh.nodes.par_chunks_mut(1024).for_each(|nodes| {
             for node in nodes.iter_mut().filter(|n| n.is_leaf()) {
                 let (a, n) = (node.first_index as usize, node.prim_count as usize);
-                let b = tris[a + 1..a + n]
-                    .iter()
-                    .fold(tris[a].aabb(), |b, t| b.union(&t.aabb()));
-                node.set_aabb(b);
+                node.set_aabb(box_of(&tris[a..a + n]));
             }
         });
         bvh.refit_all();
@@ -498,10 +495,20 @@ impl TriangleSet {
 fn set_leaf_box(bvh: &mut Bvh2, tris: &[Triangle], l: u32) {
     let node = &bvh.nodes[l as usize];
     let (a, n) = (node.first_index as usize, node.prim_count as usize);
-    let b = tris[a + 1..a + n]
-        .iter()
-        .fold(tris[a].aabb(), |b, t| b.union(&t.aabb()));
+    let b = box_of(&tris[a..a + n]);
     bvh.nodes[l as usize].set_aabb(b);
+}
+
+/// The box of a leaf's triangles (at least one): their corners' least and greatest
+/// coordinates, taken corner by corner.
+#[inline]
+fn box_of(tris: &[Triangle]) -> Aabb {
+    let (mut lo, mut hi) = (Vec3A::INFINITY, Vec3A::NEG_INFINITY);
+    for t in tris {
+        lo = lo.min(t.v0).min(t.v1).min(t.v2);
+        hi = hi.max(t.v0).max(t.v1).max(t.v2);
+    }
+    Aabb { min: lo, max: hi }
 }
 
 #[inline]
@@ -609,12 +616,7 @@ impl TriangleSet {
             return;
         };
         for &i in leaves {
-            let node = &bvh.nodes[i as usize];
-            let (a, n) = (node.first_index as usize, node.prim_count as usize);
-            let b = self.tris[a + 1..a + n]
-                .iter()
-                .fold(self.tris[a].aabb(), |b, t| b.union(&t.aabb()));
-            bvh.nodes[i as usize].set_aabb(b);
+            set_leaf_box(bvh, &self.tris, i);
         }
         for &i in inner {
             let c = bvh.nodes[i as usize].first_index as usize;
