@@ -268,11 +268,11 @@ impl WarpSession {
         {
             self.previous = None;
         }
-        match self.config.mode {
+        crate::on_pool_worker(|| match self.config.mode {
             Mode::SfAdaptation => self.sf_frame(scene, m, camera),
             Mode::Viswarp => self.search_frame(scene, m, camera),
             Mode::Paper | Mode::None => self.paper_frame(scene, m, camera),
-        }
+        })
     }
 
     /// The paper's loop (or, in `Mode::None`, one measurement at ω = 0).

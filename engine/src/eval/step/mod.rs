@@ -410,6 +410,11 @@ impl StepEvaluator {
     /// # Errors
     /// As [`StepEvaluator::evaluate`].
     pub fn evaluate_pose(&mut self, req: &StepRequest) -> Result<PoseValues> {
+        crate::on_pool_worker(|| self.evaluate_pose_on_worker(req))
+    }
+
+    /// [`StepEvaluator::evaluate_pose`] on a worker of the pool.
+    fn evaluate_pose_on_worker(&mut self, req: &StepRequest) -> Result<PoseValues> {
         validate(req)?;
         req.cancel.check()?;
         let q = req.queries.len();
@@ -530,7 +535,7 @@ impl StepEvaluator {
     /// joint or the pose does not fit the skeleton, `previous` does not have one entry
     /// per pixel, h is not finite and positive, or a query's kind has no estimator.
     pub fn evaluate(&mut self, req: &StepRequest) -> Result<StepValues> {
-        self.run(req, true)
+        crate::on_pool_worker(|| self.run(req, true))
     }
 
     /// The reference θ, and its perturbations when `perturbations`.
