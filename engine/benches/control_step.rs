@@ -225,7 +225,9 @@ fn table(
 }
 
 /// The frames a profiler looks at (`VISWARP_CONTROL_STEP_PROFILE=<side>`: nothing else
-/// runs; callgrind's `--toggle-collect` can name this function).
+/// runs). Each frame runs on a worker of the rayon pool, not on this thread, so
+/// callgrind counts it with `--toggle-collect='*search_frame*'` (with
+/// `RAYON_NUM_THREADS=1`, every instruction of the frame).
 #[inline(never)]
 fn profile_frames(s: &mut WarpSession, scene: &Scene, m: &[Transform], cam: &Camera) -> usize {
     let n = 20;

@@ -59,11 +59,13 @@ pub(crate) fn ms(since: std::time::Instant) -> f64 {
 /// Runs `op` on a worker of the rayon pool: at once on a worker already, else on the
 /// global pool (the caller waits). Every parallel loop of a frame then starts from a
 /// worker rather than handing its first job across threads, which cost a caller outside
-/// the pool (a plain `main`, a game server's own thread) 5–10 % of a control step.
+/// the pool (a plain `main`, a game server's own thread) 5–10 % of a control step. The
+/// caller's tracing span goes along.
 pub(crate) fn on_pool_worker<R: Send>(op: impl FnOnce() -> R + Send) -> R {
     if rayon::current_thread_index().is_some() {
         op()
     } else {
-        rayon::scope(|_| op())
+        let span = tracing::Span::current();
+        rayon::scope(|_| span.in_scope(op))
     }
 }
