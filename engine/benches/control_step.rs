@@ -225,9 +225,9 @@ fn table(
 }
 
 /// The frames a profiler looks at (`VISWARP_CONTROL_STEP_PROFILE=<side>`: nothing else
-/// runs). Each frame runs on a worker of the rayon pool, not on this thread, so
-/// callgrind counts it with `--toggle-collect='*search_frame*'` (with
-/// `RAYON_NUM_THREADS=1`, every instruction of the frame).
+/// runs), on a worker of the rayon pool as every frame runs: callgrind's
+/// `--toggle-collect` can name this function (with `RAYON_NUM_THREADS=1` it then counts
+/// every instruction of the frames).
 #[inline(never)]
 fn profile_frames(s: &mut WarpSession, scene: &Scene, m: &[Transform], cam: &Camera) -> usize {
     let n = 20;
@@ -276,7 +276,7 @@ fn control_step(c: &mut Criterion) {
         // The first frame builds the template BVH and the plan: not a steady frame.
         s.frame(scene, &m, &cam).unwrap();
         let t = Instant::now();
-        let n = profile_frames(&mut s, scene, &m, &cam);
+        let n = rayon::scope(|_| profile_frames(&mut s, scene, &m, &cam));
         println!(
             "profile: {n} frames of W = 22, V = 4 at {side}², {which}: {:.2} ms per frame",
             t.elapsed().as_secs_f64() * 1e3 / n as f64
