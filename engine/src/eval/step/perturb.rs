@@ -3,7 +3,7 @@
 //! kinematics, re-skinning and refitting only what the unit moves, re-tracing only pixels
 //! whose rays can meet it, then the features, and the restore from the saved values.
 use super::plan::{Footprint, StepPlan};
-use super::reference::Reference;
+use super::reference::{cached_ray, Reference};
 use super::StageTimes;
 use super::{inflated, leaf_bounds, Ctx, StepRequest, Tally};
 use crate::features::{feature_for, PixelTally};
@@ -762,14 +762,7 @@ impl Look<'_> {
             for i in x0.max(rect.x0)..x1.min(rect.x1) {
                 let ray = match cached {
                     Some((cx, row)) if i >= cx && ((i - cx) as usize) < row.len() => {
-                        let (direction, inv_direction) = row[(i - cx) as usize];
-                        Ray {
-                            origin: ctx.origin,
-                            direction,
-                            inv_direction,
-                            tmin: 0.0,
-                            tmax: f32::INFINITY,
-                        }
+                        cached_ray(ctx.origin, row[(i - cx) as usize])
                     }
                     _ => reference.rays.ray(camera, ctx.origin, i, j),
                 };

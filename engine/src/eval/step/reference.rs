@@ -156,20 +156,25 @@ impl PrimaryRays {
     /// values).
     #[inline]
     pub(super) fn ray(&self, camera: &Camera, origin: Vec3A, i: u32, j: u32) -> Ray {
-        if let Some((_, win)) = &self.of {
-            if win.contains(i, j) && !self.rays.is_empty() {
-                let k = (j - win.y0) as usize * (win.x1 - win.x0) as usize + (i - win.x0) as usize;
-                let (direction, inv_direction) = self.rays[k];
-                return Ray {
-                    origin,
-                    direction,
-                    inv_direction,
-                    tmin: 0.0,
-                    tmax: f32::INFINITY,
-                };
+        if let Some((x0, row)) = self.row(j) {
+            if let Some(&cached) = i.checked_sub(x0).and_then(|k| row.get(k as usize)) {
+                return cached_ray(origin, cached);
             }
         }
         Ray::new(origin, camera.ray_direction(i, j), 0.0, f32::INFINITY)
+    }
+}
+
+/// The primary ray from `origin` of a cached `(direction, inverse direction)`,
+/// `t` in `[0, ∞)`.
+#[inline]
+pub(super) fn cached_ray(origin: Vec3A, (direction, inv_direction): (Vec3A, Vec3A)) -> Ray {
+    Ray {
+        origin,
+        direction,
+        inv_direction,
+        tmin: 0.0,
+        tmax: f32::INFINITY,
     }
 }
 
