@@ -10,8 +10,8 @@ use crate::features::{feature_for, FeatureInput, PixelTally};
 use crate::ms;
 use crate::scene::PosedCharacter;
 use crate::trace::{
-    for_each_shadow_segment, lit_with_bounds, Camera, PartMask, PixelTracer, PixelWindow,
-    SampleBuffer, Shading, TriangleSet, NO_HIT, PART_BACKGROUND,
+    for_each_shadow_segment, lit_with_bounds, shadow_segments_meet, Camera, PartMask, PixelTracer,
+    PixelWindow, SampleBuffer, Shading, TriangleSet, NO_HIT, PART_BACKGROUND,
 };
 use glam::{Vec3, Vec3A};
 use obvhs::{aabb::Aabb, ray::Ray};
@@ -280,6 +280,17 @@ pub(super) fn build_reference(
                         continue;
                     }
                     let h = hit[iu];
+                    // The same point and normal: unless a shadow segment meets what was
+                    // rewritten, every shadow ray meets what it met, and the decision
+                    // stands.
+                    if h.0.is_finite() {
+                        let p = ctx.origin + ray.direction * h.0;
+                        let nrm = PixelTracer::facing_normal(set, h.1 as usize, ray.direction);
+                        let meets = |b: &Aabb| shadow_segments_meet(&scene.lights, p, nrm, &[*b]);
+                        if !rewritten.as_ref().is_some_and(meets) {
+                            continue;
+                        }
+                    }
                     let h = h.0.is_finite().then_some((h.0, h.1 as usize));
                     tracer.pixel_of(ray.direction, env[iu], h, Shading::Decide)
                 } else {
