@@ -10,8 +10,9 @@ use crate::features::{feature_for, FeatureInput, PixelTally};
 use crate::ms;
 use crate::scene::PosedCharacter;
 use crate::trace::{
-    for_each_shadow_segment, lit_with_bounds, shadow_segments_meet, Camera, PartMask, PixelTracer,
-    PixelWindow, SampleBuffer, Shading, TriangleSet, NO_HIT, PART_BACKGROUND,
+    for_each_shadow_segment, lit_with_bounds, shadow_segment_meets, shadow_segments_meet, Camera,
+    PartMask, PixelTracer, PixelWindow, SampleBuffer, Shading, TriangleSet, NO_HIT,
+    PART_BACKGROUND,
 };
 use glam::{Vec3, Vec3A};
 use obvhs::{aabb::Aabb, ray::Ray};
@@ -91,6 +92,24 @@ pub(super) struct Reference {
     /// `posed`: the next reference, posed over this one, re-traces only the pixels whose
     /// rays meet what its re-pose rewrote.
     traced: Option<Traced>,
+    /// How many references this one has traced (this one included).
+    serial: u64,
+    /// When this reference was posed over the last one and kept its trace: what a pixel
+    /// needs to have kept its hit ([`KeptFrom`]).
+    kept: Option<KeptFrom>,
+    /// The reference (`serial`) whose pixels `shadow_dependent`, `shadow_segments` and
+    /// `shadow_occlusion` describe (0: none).
+    shadow_serial: u64,
+}
+
+/// What a reference posed over the last one (`serial`) kept of its trace: a pixel of
+/// `window` whose ray misses `rewritten` (no box: nothing rewritten) meets the triangle
+/// it met then, at the same point.
+#[derive(Clone, Copy)]
+struct KeptFrom {
+    serial: u64,
+    window: PixelWindow,
+    rewritten: Option<Aabb>,
 }
 
 /// A finished reference trace: for which scene build, and each unoccluded mask's
@@ -415,6 +434,12 @@ pub(super) fn build_reference(
     let features_ms = ms(t2);
     r.center.clone_from(&values.center);
     r.moves_ready = false;
+    r.kept = last.as_ref().map(|_| KeptFrom {
+        serial: r.serial,
+        window: last_window,
+        rewritten,
+    });
+    r.serial += 1;
     r.posed = Some(posed);
     if !req.cancel.is_cancelled() {
         r.traced = Some(Traced {
@@ -453,10 +478,23 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
     // Which pixels' decisions an occluder could change: among those that cast shadow
     // rays (`cast_shadows`), the ones the bounds alone leave undecided.
     let set = &r.posed.as_ref().expect("reference built").set;
-    r.shadow_dependent.clear();
-    r.shadow_occlusion.clear();
-    r.shadow_segments.clear();
     let cache_occlusion = scene.lights.len() <= CACHED_SHADOW_LIGHTS;
+    // The last reference's lists, when this one kept its trace: a dependent pixel that
+    // kept its hit, and whose segments miss what was rewritten, keeps its segments and
+    // what occludes them.
+    let kept = r.kept.filter(|k| {
+        cache_occlusion
+            && r.shadow_serial != 0
+            && r.shadow_serial == k.serial
+            && r.shadow_occlusion.len() == r.shadow_dependent.len()
+    });
+    let stride = scene.lights.len().max(1);
+    let old_dependent = std::mem::take(&mut r.shadow_dependent);
+    let old_occlusion = std::mem::take(&mut r.shadow_occlusion);
+    let old_segments = std::mem::take(&mut r.shadow_segments);
+    let old = kept
+        .filter(|_| old_segments.len() == old_dependent.len() * stride)
+        .map(|k| (k, &old_dependent[..], &old_occlusion[..], &old_segments[..]));
     if scene.perception.lighting_enabled && scene.lights.iter().any(|l| l.casts_shadows) {
         let (hits, rays, cast) = (&r.hit, &r.rays, &r.cast_shadows);
         let rows: Vec<Vec<u32>> = (window.y0..window.y1)
@@ -497,7 +535,6 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
     }
     // Their shadow segments, one slot per light (a light that adds nothing there keeps
     // an empty one), and what occludes them, in parallel: several rays per pixel.
-    let stride = scene.lights.len().max(1);
     let dependent = &r.shadow_dependent;
     r.shadow_segments
         .resize(dependent.len() * stride, NO_SEGMENT);
@@ -509,7 +546,25 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
         .for_each(|((segments, occlusion), &k)| {
             let (t, slot) = r.hit[k as usize];
             let (i, j) = (k % camera.width, k / camera.width);
-            let dir = r.rays.ray(camera, ctx.origin, i, j).direction;
+            let ray = r.rays.ray(camera, ctx.origin, i, j);
+            if let Some((kept, dep, occ, seg)) = old {
+                let same_hit = kept.window.contains(i, j)
+                    && kept
+                        .rewritten
+                        .is_none_or(|b| b.intersect_ray(&ray) == f32::INFINITY);
+                if let Some(d) = dep.binary_search(&k).ok().filter(|_| same_hit) {
+                    let before = &seg[d * stride..(d + 1) * stride];
+                    let untouched = kept
+                        .rewritten
+                        .is_none_or(|b| !before.iter().any(|s| shadow_segment_meets(s, &[b])));
+                    if untouched {
+                        segments.copy_from_slice(before);
+                        *occlusion = occ[d];
+                        return;
+                    }
+                }
+            }
+            let dir = ray.direction;
             let p = ctx.origin + dir * t;
             let nrm = PixelTracer::facing_normal(set, slot as usize, dir);
             for_each_shadow_segment(&scene.lights, p, nrm, |li, o, l, tmax| {
@@ -528,6 +583,7 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
     if !cache_occlusion {
         r.shadow_occlusion.clear();
     }
+    r.shadow_serial = r.serial;
     // Each unit's moved bounds at θ, overall and per visibility mask: its leaves' boxes.
     let masks = &r.unoccluded;
     // A footprint is a function of its joints: units on the same joints (a unit's axes)
