@@ -3,7 +3,7 @@
 //! kinematics, re-skinning and refitting only what the unit moves, re-tracing only pixels
 //! whose rays can meet it, then the features, and the restore from the saved values.
 use super::plan::{Footprint, StepPlan};
-use super::reference::{cached_ray, Reference};
+use super::reference::{cached_ray, Reference, SHADOW_CHUNK};
 use super::StageTimes;
 use super::{inflated, leaf_bounds, Ctx, StepRequest, Tally};
 use crate::features::{feature_for, PixelTally};
@@ -533,8 +533,19 @@ fn retrace(
     let boxes = [before, after_box];
     let perception = &scene.perception;
     let stride = scene.lights.len().max(1);
+    let mut skip_to = 0usize;
+    let chunked = reference.shadow_chunks.len()
+        == reference.shadow_dependent.len().div_ceil(SHADOW_CHUNK) * stride;
     for (d, &idx) in reference.shadow_dependent.iter().enumerate() {
-        if s.stamp[idx as usize] == token {
+        // A chunk whose segments cannot meet either box is skipped whole.
+        if chunked && d % SHADOW_CHUNK == 0 {
+            let c = d / SHADOW_CHUNK;
+            let bounds = &reference.shadow_chunks[c * stride..(c + 1) * stride];
+            if !bounds.iter().any(|b| b.may_meet(&boxes)) {
+                skip_to = d + SHADOW_CHUNK;
+            }
+        }
+        if d < skip_to || s.stamp[idx as usize] == token {
             continue;
         }
         let segments = &reference.shadow_segments[d * stride..(d + 1) * stride];

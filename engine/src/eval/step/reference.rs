@@ -36,6 +36,92 @@ pub(super) const NO_SEGMENT: Ray = Ray {
     tmax: f32::NEG_INFINITY,
 };
 
+/// Dependent pixels per entry of [`Reference::shadow_chunks`].
+pub(super) const SHADOW_CHUNK: usize = 32;
+
+/// What holds one light's shadow segments over a chunk of dependent pixels: a move
+/// whose boxes it cannot meet skips the chunk, as each segment's own test would.
+#[derive(Clone, Copy, Debug)]
+pub(super) enum SegmentBound {
+    /// No segment: the light adds nothing at these pixels.
+    Empty,
+    /// Finite segments (a point or spot light): a box holding them with the slack of
+    /// [`shadow_segment_meets`] and room for its rounding.
+    Within(Aabb),
+    /// Rays of one direction (a directional light) from origins inside a box.
+    Sweep { origins: Aabb, direction: Vec3A },
+    /// Segments of several kinds or directions: every move tests them one by one.
+    Any,
+}
+
+impl SegmentBound {
+    fn of(segments: impl Iterator<Item = Ray>) -> SegmentBound {
+        let mut bound = SegmentBound::Empty;
+        for s in segments.filter(|s| s.tmax >= 0.0) {
+            bound = match (bound, s.tmax.is_finite()) {
+                (SegmentBound::Empty, true) | (SegmentBound::Within(_), true) => {
+                    let reach = s.tmax * (1.0 + 1e-4) + 1e-4;
+                    let end = s.origin + s.direction * reach;
+                    let b = Aabb {
+                        min: s.origin.min(end),
+                        max: s.origin.max(end),
+                    };
+                    match bound {
+                        SegmentBound::Within(a) => SegmentBound::Within(a.union(&b)),
+                        _ => SegmentBound::Within(b),
+                    }
+                }
+                (SegmentBound::Empty, false) => SegmentBound::Sweep {
+                    origins: Aabb {
+                        min: s.origin,
+                        max: s.origin,
+                    },
+                    direction: s.direction,
+                },
+                (SegmentBound::Sweep { origins, direction }, false) if direction == s.direction => {
+                    SegmentBound::Sweep {
+                        origins: Aabb {
+                            min: origins.min.min(s.origin),
+                            max: origins.max.max(s.origin),
+                        },
+                        direction,
+                    }
+                }
+                _ => SegmentBound::Any,
+            };
+        }
+        match bound {
+            SegmentBound::Within(b) => SegmentBound::Within(inflated(b)),
+            b => b,
+        }
+    }
+
+    /// Whether a segment it holds may meet one of `boxes`.
+    pub(super) fn may_meet(&self, boxes: &[Aabb]) -> bool {
+        match *self {
+            SegmentBound::Empty => false,
+            SegmentBound::Within(a) => boxes
+                .iter()
+                .any(|b| a.min.cmple(b.max).all() && b.min.cmple(a.max).all()),
+            SegmentBound::Sweep { origins, direction } => {
+                // The origins' box swept along the direction meets `b` exactly when its
+                // centre's ray meets `b` grown by the box's half extent.
+                let centre = (origins.min + origins.max) * 0.5;
+                let half = (origins.max - origins.min) * 0.5;
+                let ray = Ray::new(centre, direction, 0.0, f32::INFINITY);
+                boxes.iter().filter(|b| b.valid()).any(|b| {
+                    let grown = inflated(Aabb {
+                        min: b.min - half,
+                        max: b.max + half,
+                    });
+                    grown.intersect_ray(&ray).is_finite()
+                })
+            }
+            SegmentBound::Any => true,
+        }
+    }
+}
+
 /// The reference evaluation of a step and its per-pixel caches.
 #[derive(Default)]
 pub(super) struct Reference {
@@ -61,6 +147,9 @@ pub(super) struct Reference {
     /// pixel ([`NO_SEGMENT`] where a light adds nothing): a move tests them against its
     /// bounds without recomputing them.
     pub(super) shadow_segments: Vec<Ray>,
+    /// Per [`SHADOW_CHUNK`] `shadow_dependent` pixels, one bound per light of their
+    /// segments (chunk after chunk).
+    pub(super) shadow_chunks: Vec<SegmentBound>,
     /// Per distinct visibility mask, its unoccluded pixels.
     pub(super) unoccluded: Vec<(PartMask, Vec<bool>)>,
     /// Per unit, its moved triangles' bounds at θ (their leaves' boxes: [`leaf_bounds`]).
@@ -583,6 +672,15 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
     if !cache_occlusion {
         r.shadow_occlusion.clear();
     }
+    r.shadow_chunks.clear();
+    r.shadow_chunks.par_extend(
+        r.shadow_segments
+            .par_chunks(SHADOW_CHUNK * stride)
+            .flat_map_iter(|chunk| {
+                (0..stride)
+                    .map(move |li| SegmentBound::of(chunk.iter().skip(li).step_by(stride).copied()))
+            }),
+    );
     r.shadow_serial = r.serial;
     // Each unit's moved bounds at θ, overall and per visibility mask: its leaves' boxes.
     let masks = &r.unoccluded;
@@ -620,4 +718,78 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
     r.before_masked = before_masked;
     r.moves_ready = true;
     ms(t0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A small deterministic generator (no dependency for one test).
+    struct Lcg(u64);
+    impl Lcg {
+        fn unit(&mut self) -> f32 {
+            self.0 = self
+                .0
+                .wrapping_mul(6364136223846793005)
+                .wrapping_add(1442695040888963407);
+            (self.0 >> 40) as f32 / (1u64 << 24) as f32
+        }
+        fn point(&mut self, scale: f32) -> Vec3A {
+            Vec3A::new(self.unit(), self.unit(), self.unit()) * (2.0 * scale) - scale
+        }
+    }
+
+    /// A chunk's bound passes every box pair one of its segments meets (the test each
+    /// segment gets), and rejects some, so that skipping happens at all.
+    #[test]
+    fn a_chunk_bound_meets_every_box_its_segments_meet() {
+        let mut g = Lcg(7);
+        let (mut met, mut rejected) = (0, 0);
+        for round in 0..400 {
+            let light = g.point(3.0) + Vec3A::new(0.0, 4.0, 0.0);
+            let sun = g.point(1.0).normalize_or(Vec3A::Y);
+            let centre = g.point(1.0);
+            let segments: Vec<Ray> = (0..SHADOW_CHUNK)
+                .map(|_| {
+                    let o = centre + g.point(0.3);
+                    if round % 2 == 0 {
+                        let d = light - o;
+                        let dist = d.length();
+                        Ray::new(o, d / dist, 0.0, dist * (1.0 - 1e-4))
+                    } else {
+                        Ray::new(o, sun, 0.0, f32::INFINITY)
+                    }
+                })
+                .collect();
+            let bound = SegmentBound::of(segments.iter().copied());
+            assert!(!matches!(bound, SegmentBound::Any | SegmentBound::Empty));
+            for k in 0..50 {
+                // Half the boxes anywhere, half just beside a point of some segment.
+                let (a, b) = if k % 2 == 0 {
+                    (g.point(4.0), g.point(4.0) * 0.1)
+                } else {
+                    let s = segments[(g.unit() * SHADOW_CHUNK as f32) as usize % SHADOW_CHUNK];
+                    let t = g.unit() * s.tmax.min(6.0);
+                    let near = s.origin + s.direction * t + g.point(0.002) - Vec3A::splat(0.0025);
+                    (near, g.point(0.005))
+                };
+                let boxes = [inflated(Aabb {
+                    min: a.min(a + b),
+                    max: a.max(a + b),
+                })];
+                let any = segments.iter().any(|s| shadow_segment_meets(s, &boxes));
+                let may = bound.may_meet(&boxes);
+                assert!(
+                    !any || may,
+                    "round {round}: a segment meets {boxes:?}, the bound does not"
+                );
+                met += any as u32;
+                rejected += !may as u32;
+            }
+        }
+        assert!(
+            met > 1000 && rejected > 1000,
+            "met {met}, rejected {rejected}"
+        );
+    }
 }
