@@ -499,8 +499,8 @@ fn set_leaf_box(bvh: &mut Bvh2, tris: &[Triangle], l: u32) {
     bvh.nodes[l as usize].set_aabb(b);
 }
 
-/// The box of a leaf's triangles (at least one): their corners' least and greatest
-/// coordinates, taken corner by corner.
+/// The box of a leaf's triangles: their corners' least and greatest coordinates, taken
+/// corner by corner (an inverted box for none).
 #[inline]
 fn box_of(tris: &[Triangle]) -> Aabb {
     let (mut lo, mut hi) = (Vec3A::INFINITY, Vec3A::NEG_INFINITY);
@@ -619,9 +619,7 @@ impl TriangleSet {
             set_leaf_box(bvh, &self.tris, i);
         }
         for &i in inner {
-            let c = bvh.nodes[i as usize].first_index as usize;
-            let b = bvh.nodes[c].aabb().union(bvh.nodes[c + 1].aabb());
-            bvh.nodes[i as usize].set_aabb(b);
+            set_inner_box(bvh, i);
         }
     }
 

@@ -100,6 +100,9 @@ pub struct StepPlan {
     /// side by side): the order their moves are dealt to workers in, so that the last
     /// ones left are the cheapest.
     pub(super) by_cost: Vec<usize>,
+    /// Per unit, the first unit on the same joints (itself when none before it is): a
+    /// footprint is a function of its joints, so such units share what is derived from it.
+    pub(super) same_joints: Vec<usize>,
     /// Held, so that its address cannot be reused by another character.
     pub(super) character: Arc<crate::scene::CharacterModel>,
     pub(super) prop_joints: Vec<usize>,
@@ -202,8 +205,16 @@ impl StepPlan {
                 fp
             })
             .collect();
+        let same_joints = (0..footprints.len())
+            .map(|k| {
+                (0..k)
+                    .find(|&e| footprints[e].joints == footprints[k].joints)
+                    .unwrap_or(k)
+            })
+            .collect();
         StepPlan {
             by_cost: (0..footprints.len()).collect(),
+            same_joints,
             footprints,
             character: scene.character.clone(),
             prop_joints: scene.props.iter().map(|p| p.joint).collect(),

@@ -58,32 +58,27 @@ impl SegmentBound {
     fn of(segments: impl Iterator<Item = Ray>) -> SegmentBound {
         let mut bound = SegmentBound::Empty;
         for s in segments.filter(|s| s.tmax >= 0.0) {
-            bound = match (bound, s.tmax.is_finite()) {
-                (SegmentBound::Empty, true) | (SegmentBound::Within(_), true) => {
-                    let reach = s.tmax * (1.0 + 1e-4) + 1e-4;
-                    let end = s.origin + s.direction * reach;
-                    let b = Aabb {
-                        min: s.origin.min(end),
-                        max: s.origin.max(end),
-                    };
+            let point = Aabb {
+                min: s.origin,
+                max: s.origin,
+            };
+            bound = match bound {
+                _ if s.tmax.is_finite() => {
+                    let end = s.origin + s.direction * (s.tmax * (1.0 + 1e-4) + 1e-4);
+                    let b = point.union(&Aabb { min: end, max: end });
                     match bound {
+                        SegmentBound::Empty => SegmentBound::Within(b),
                         SegmentBound::Within(a) => SegmentBound::Within(a.union(&b)),
-                        _ => SegmentBound::Within(b),
+                        _ => SegmentBound::Any,
                     }
                 }
-                (SegmentBound::Empty, false) => SegmentBound::Sweep {
-                    origins: Aabb {
-                        min: s.origin,
-                        max: s.origin,
-                    },
+                SegmentBound::Empty => SegmentBound::Sweep {
+                    origins: point,
                     direction: s.direction,
                 },
-                (SegmentBound::Sweep { origins, direction }, false) if direction == s.direction => {
+                SegmentBound::Sweep { origins, direction } if direction == s.direction => {
                     SegmentBound::Sweep {
-                        origins: Aabb {
-                            min: origins.min.min(s.origin),
-                            max: origins.max.max(s.origin),
-                        },
+                        origins: origins.union(&point),
                         direction,
                     }
                 }
@@ -199,6 +194,29 @@ struct KeptFrom {
     serial: u64,
     window: PixelWindow,
     rewritten: Option<Aabb>,
+}
+
+impl KeptFrom {
+    /// Whether `ray` misses everything the re-pose rewrote (before and after).
+    #[inline]
+    fn misses(&self, ray: &Ray) -> bool {
+        self.rewritten
+            .is_none_or(|b| b.intersect_ray(ray) == f32::INFINITY)
+    }
+
+    /// Whether pixel `(i, j)`, whose primary ray is `ray`, kept its hit.
+    #[inline]
+    fn keeps(&self, i: u32, j: u32, ray: &Ray) -> bool {
+        self.window.contains(i, j) && self.misses(ray)
+    }
+
+    /// Whether one of a kept point's shadow `segments` meets what was rewritten (its
+    /// occlusion answers may have changed).
+    #[inline]
+    fn touches(&self, segments: &[Ray]) -> bool {
+        self.rewritten
+            .is_some_and(|b| segments.iter().any(|s| shadow_segment_meets(s, &[b])))
+    }
 }
 
 /// A finished reference trace: for which scene build, and each unoccluded mask's
@@ -332,14 +350,12 @@ pub(super) fn build_reference(
     });
     // (An empty box would meet every ray in the slab test: nothing rewritten, no box.)
     let b = posed.rewritten_bounds;
-    let rewritten = b.valid().then(|| inflated(b));
-    let misses_rewritten =
-        |ray: &Ray| rewritten.is_none_or(|b| b.intersect_ray(ray) == f32::INFINITY);
-    let last_window = if last.is_some() {
-        r.window
-    } else {
-        PixelWindow::EMPTY
-    };
+    let kept = last.as_ref().map(|_| KeptFrom {
+        serial: r.serial,
+        window: r.window,
+        rewritten: b.valid().then(|| inflated(b)),
+    });
+    let last_window = kept.map_or(PixelWindow::EMPTY, |k| k.window);
     if last.is_none() {
         r.samples.resize(camera.width, camera.height);
         r.hit.clear();
@@ -382,7 +398,7 @@ pub(super) fn build_reference(
                     continue;
                 }
                 let ray = rays.ray(camera, ctx.origin, i, jj);
-                let px = if last_window.contains(i, jj) && misses_rewritten(&ray) {
+                let px = if kept.is_some_and(|k| k.keeps(i, jj, &ray)) {
                     // The same hit: decided by the bounds alone it is decided alike.
                     if !cast[iu] {
                         continue;
@@ -391,11 +407,12 @@ pub(super) fn build_reference(
                     // The same point and normal: unless a shadow segment meets what was
                     // rewritten, every shadow ray meets what it met, and the decision
                     // stands.
+                    let rewritten = kept.and_then(|k| k.rewritten);
                     if h.0.is_finite() {
                         let p = ctx.origin + ray.direction * h.0;
                         let nrm = PixelTracer::facing_normal(set, h.1 as usize, ray.direction);
-                        let meets = |b: &Aabb| shadow_segments_meet(&scene.lights, p, nrm, &[*b]);
-                        if !rewritten.as_ref().is_some_and(meets) {
+                        let meets = |b: Aabb| shadow_segments_meet(&scene.lights, p, nrm, &[b]);
+                        if !rewritten.is_some_and(meets) {
                             continue;
                         }
                     }
@@ -474,7 +491,7 @@ pub(super) fn build_reference(
                         continue;
                     }
                     let ray = rays.ray(camera, ctx.origin, i, j);
-                    if last_within.contains(i, j) && misses_rewritten(&ray) {
+                    if last_within.contains(i, j) && kept.is_some_and(|k| k.misses(&ray)) {
                         continue;
                     }
                     row[i as usize] =
@@ -523,11 +540,7 @@ pub(super) fn build_reference(
     let features_ms = ms(t2);
     r.center.clone_from(&values.center);
     r.moves_ready = false;
-    r.kept = last.as_ref().map(|_| KeptFrom {
-        serial: r.serial,
-        window: last_window,
-        rewritten,
-    });
+    r.kept = kept;
     r.serial += 1;
     r.posed = Some(posed);
     if !req.cancel.is_cancelled() {
@@ -636,17 +649,10 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
             let (t, slot) = r.hit[k as usize];
             let (i, j) = (k % camera.width, k / camera.width);
             let ray = r.rays.ray(camera, ctx.origin, i, j);
-            if let Some((kept, dep, occ, seg)) = old {
-                let same_hit = kept.window.contains(i, j)
-                    && kept
-                        .rewritten
-                        .is_none_or(|b| b.intersect_ray(&ray) == f32::INFINITY);
-                if let Some(d) = dep.binary_search(&k).ok().filter(|_| same_hit) {
+            if let Some((kept, dep, occ, seg)) = old.filter(|o| o.0.keeps(i, j, &ray)) {
+                if let Ok(d) = dep.binary_search(&k) {
                     let before = &seg[d * stride..(d + 1) * stride];
-                    let untouched = kept
-                        .rewritten
-                        .is_none_or(|b| !before.iter().any(|s| shadow_segment_meets(s, &[b])));
-                    if untouched {
+                    if !kept.touches(before) {
                         segments.copy_from_slice(before);
                         *occlusion = occ[d];
                         return;
@@ -686,14 +692,7 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
     let masks = &r.unoccluded;
     // A footprint is a function of its joints: units on the same joints (a unit's axes)
     // share their bounds.
-    let first_of: Vec<usize> = (0..plan.footprints.len())
-        .map(|k| {
-            let joints = &plan.footprints[k].joints;
-            (0..k)
-                .find(|&e| plan.footprints[e].joints == *joints)
-                .unwrap_or(k)
-        })
-        .collect();
+    let first_of = &plan.same_joints;
     let node_parts = &r.node_parts;
     let (mut before, mut before_masked): (Vec<Aabb>, Vec<Vec<Aabb>>) = plan
         .footprints
