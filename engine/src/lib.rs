@@ -51,6 +51,28 @@ pub mod session;
 pub mod shared_data;
 pub mod trace;
 
+/// A small deterministic generator for the unit tests' random cases (no dependency
+/// for a few tests).
+#[cfg(test)]
+pub(crate) struct TestRng(pub u64);
+
+#[cfg(test)]
+impl TestRng {
+    /// Uniform in `[0, 1)`.
+    pub fn unit(&mut self) -> f32 {
+        self.0 = self
+            .0
+            .wrapping_mul(6364136223846793005)
+            .wrapping_add(1442695040888963407);
+        (self.0 >> 40) as f32 / (1u64 << 24) as f32
+    }
+
+    /// Uniform in the cube `[-scale, scale]³`.
+    pub fn point(&mut self, scale: f32) -> glam::Vec3A {
+        glam::Vec3A::new(self.unit(), self.unit(), self.unit()) * (2.0 * scale) - scale
+    }
+}
+
 /// Milliseconds since `since` (the stage timings every evaluation reports).
 pub(crate) fn ms(since: std::time::Instant) -> f64 {
     since.elapsed().as_secs_f64() * 1e3

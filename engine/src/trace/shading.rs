@@ -90,7 +90,8 @@ fn light_term(light: &Light, p: Vec3A, n: Vec3A) -> Option<(Vec3A, f32, f32)> {
         return None;
     }
     let ndl = n.dot(l);
-    if ndl <= 0.0 || e <= 0.0 {
+    // `!(x > 0)` also turns a NaN away: every term the sums add is finite and positive.
+    if !(ndl > 0.0 && e > 0.0) {
         return None;
     }
     let tmax = if dist.is_finite() {
@@ -190,12 +191,18 @@ pub struct LitDecision {
     pub shadow_rays: u32,
 }
 
-/// `albedo · L > τ` for a hit at `p` (normal `n`) without computing `L` in full: the
-/// lights are taken in order, and the loop stops as soon as the partial sum already
-/// exceeds τ (later terms only add) or even every remaining light unshadowed cannot
-/// (floating-point addition of non-negative terms is monotone, so both bounds are
-/// exact, not approximations). Shadow rays run only for lights still undecided, and
-/// `occluded(i, origin, l, tmax)` answers them for light `lights[i]`.
+/// Lights whose terms [`lit_with_bounds`] keeps on the stack (a scene holds at most
+/// 32); more are kept on the heap.
+const STACK_LIGHTS: usize = 32;
+
+/// `albedo · L > τ` for a hit at `p` (normal `n`) without computing `L` in full. The
+/// sum is bounded from below by taking every light whose shadow ray has not been cast
+/// as shadowed, and from above by taking it as clear; both are sums in light order of
+/// non-negative terms, and floating-point addition of those is monotone in each term,
+/// so the bounds are exact, not approximations: the loop stops as soon as they agree
+/// on the decision, which is then the full shading's. Until then, the shadow ray of the
+/// undecided light with the largest term runs next (it moves the bounds most), and
+/// `occluded(i, origin, l, tmax)` answers it for light `lights[i]`.
 #[inline]
 pub fn lit_with_bounds(
     lights: &[Light],
@@ -206,41 +213,194 @@ pub fn lit_with_bounds(
     n: Vec3A,
     mut occluded: impl FnMut(usize, Vec3A, Vec3A, f32) -> bool,
 ) -> LitDecision {
-    let mut sum = ambient;
-    let mut rays = 0;
-    let origin = shadow_origin(p, n);
-    for (i, light) in lights.iter().enumerate() {
-        if albedo * sum > tau {
-            return LitDecision {
-                lit: true,
-                shadow_rays: rays,
+    // The lower bound is never below the ambient term.
+    if albedo * ambient > tau {
+        return LitDecision {
+            lit: true,
+            shadow_rays: 0,
+        };
+    }
+    // Per light, `[known, undecided]`: its term where it is known to reach `p` (it casts
+    // no shadows, or its shadow ray came back clear), and where its shadow ray is still
+    // to run; zero elsewhere, so adding the pair adds exactly its term.
+    let mut stack = [[0f32; 2]; STACK_LIGHTS];
+    let mut heap = Vec::new();
+    let terms: &mut [[f32; 2]] = if lights.len() <= STACK_LIGHTS {
+        &mut stack[..lights.len()]
+    } else {
+        heap.resize(lights.len(), [0.0; 2]);
+        &mut heap
+    };
+    for (t, light) in terms.iter_mut().zip(lights) {
+        if let Some((_, _, c)) = light_term(light, p, n) {
+            *t = if light.casts_shadows {
+                [0.0, c]
+            } else {
+                [c, 0.0]
             };
         }
-        let Some((l, tmax, c)) = light_term(light, p, n) else {
-            continue;
-        };
-        if light.casts_shadows {
-            let mut upper = sum + c;
-            for other in &lights[i + 1..] {
-                if let Some((_, _, c2)) = light_term(other, p, n) {
-                    upper += c2;
-                }
-            }
-            if albedo * upper <= tau {
-                return LitDecision {
-                    lit: false,
-                    shadow_rays: rays,
-                };
-            }
-            rays += 1;
-            if occluded(i, origin, l, tmax) {
-                continue;
+    }
+    let origin = shadow_origin(p, n);
+    let mut rays = 0;
+    loop {
+        let (mut lower, mut upper) = (ambient, ambient);
+        let mut next = None;
+        let mut largest = 0.0;
+        for (i, &[known, undecided]) in terms.iter().enumerate() {
+            lower += known;
+            upper += known + undecided;
+            if undecided > largest {
+                largest = undecided;
+                next = Some(i);
             }
         }
-        sum += c;
+        let lit = albedo * lower > tau;
+        let Some(i) = next.filter(|_| !lit && albedo * upper > tau) else {
+            return LitDecision {
+                lit,
+                shadow_rays: rays,
+            };
+        };
+        let Some((l, tmax, c)) = light_term(&lights[i], p, n) else {
+            unreachable!("light {i} added a term above")
+        };
+        rays += 1;
+        terms[i] = if occluded(i, origin, l, tmax) {
+            [0.0, 0.0]
+        } else {
+            [c, 0.0]
+        };
     }
-    LitDecision {
-        lit: albedo * sum > tau,
-        shadow_rays: rays,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::TestRng;
+
+    fn random_light(g: &mut TestRng) -> Light {
+        let position = Vec3::from(g.point(4.0));
+        let direction = Vec3::from(g.point(1.0).normalize_or(Vec3A::NEG_Y));
+        let kind = match (g.unit() * 3.0) as u32 {
+            0 => LightKind::Point { position },
+            1 => LightKind::Directional { direction },
+            _ => LightKind::Spot {
+                position,
+                direction,
+                inner_cone: 0.3,
+                outer_cone: 0.3 + g.unit(),
+            },
+        };
+        Light {
+            name: String::new(),
+            kind,
+            intensity: g.unit() * 8.0,
+            casts_shadows: g.unit() < 0.8,
+        }
+    }
+
+    /// The full sum in light order, as [`shade`] adds it, with `occluded[i]` for light
+    /// `i`'s shadow ray.
+    fn full_sum(lights: &[Light], ambient: f32, p: Vec3A, n: Vec3A, occluded: &[bool]) -> f32 {
+        let mut sum = ambient;
+        for (i, light) in lights.iter().enumerate() {
+            if let Some((_, _, c)) = light_term(light, p, n) {
+                if !(light.casts_shadows && occluded[i]) {
+                    sum += c;
+                }
+            }
+        }
+        sum
+    }
+
+    /// The decision is the full shading's whatever the shadow rays answer, ties at τ
+    /// among the cases, and each light's shadow ray runs at most once, only where the
+    /// light casts shadows and adds light.
+    #[test]
+    fn bounds_decide_as_the_full_sum_does() {
+        let mut g = TestRng(11);
+        let (mut rays, mut undecided, mut ties) = (0u32, 0u32, 0u32);
+        for round in 0..20_000 {
+            let lights: Vec<Light> = (0..(g.unit() * 7.0) as usize)
+                .map(|_| random_light(&mut g))
+                .collect();
+            let occluded: Vec<bool> = lights.iter().map(|_| g.unit() < 0.4).collect();
+            let p = g.point(1.0);
+            let n = g.point(1.0).normalize_or(Vec3A::Y);
+            let albedo = 0.05 + g.unit();
+            let ambient = g.unit() * 0.2;
+            let sum = full_sum(&lights, ambient, p, n, &occluded);
+            let tau = match round % 3 {
+                0 => albedo * sum,
+                1 => (albedo * sum).next_down(),
+                _ => g.unit() * 2.0,
+            };
+            ties += (round % 3 != 2) as u32;
+            let mut asked = vec![0u32; lights.len()];
+            let d = lit_with_bounds(&lights, ambient, tau, albedo, p, n, |i, o, l, tmax| {
+                asked[i] += 1;
+                let (l2, tmax2, _) = light_term(&lights[i], p, n).unwrap();
+                assert_eq!((o, l, tmax), (shadow_origin(p, n), l2, tmax2));
+                occluded[i]
+            });
+            assert_eq!(d.lit, albedo * sum > tau, "round {round}");
+            for (i, &a) in asked.iter().enumerate() {
+                assert!(a <= 1, "round {round}: light {i} asked {a} times");
+                if a == 1 {
+                    assert!(lights[i].casts_shadows && light_term(&lights[i], p, n).is_some());
+                }
+            }
+            assert_eq!(d.shadow_rays, asked.iter().sum::<u32>());
+            rays += d.shadow_rays;
+            undecided += (d.shadow_rays > 0) as u32;
+        }
+        assert!(
+            ties > 10_000 && undecided > 2_000 && rays > undecided,
+            "{undecided} {rays}"
+        );
+    }
+
+    /// The light that adds the most is asked first: when it alone is enough, one ray
+    /// decides.
+    #[test]
+    fn the_largest_undecided_term_is_tested_first() {
+        let light = |intensity| Light {
+            name: String::new(),
+            kind: LightKind::Directional {
+                direction: Vec3::NEG_Y,
+            },
+            intensity,
+            casts_shadows: true,
+        };
+        let lights = [light(0.1), light(1.0), light(0.2)];
+        let mut asked = Vec::new();
+        let d = lit_with_bounds(
+            &lights,
+            0.0,
+            0.5,
+            1.0,
+            Vec3A::ZERO,
+            Vec3A::Y,
+            |i, _, _, _| {
+                asked.push(i);
+                false
+            },
+        );
+        assert_eq!((d.lit, d.shadow_rays, asked), (true, 1, vec![1]));
+        // Shadowed, the largest goes first again, and the two others cannot reach τ.
+        let mut asked = Vec::new();
+        let d = lit_with_bounds(
+            &lights,
+            0.0,
+            0.5,
+            1.0,
+            Vec3A::ZERO,
+            Vec3A::Y,
+            |i, _, _, _| {
+                asked.push(i);
+                true
+            },
+        );
+        assert_eq!((d.lit, d.shadow_rays, asked), (false, 1, vec![1]));
     }
 }

@@ -12,6 +12,7 @@ const LAYERS: &[&str] = &[
     "error",
     "cancel",
     "ms",
+    "TestRng",
     "on_pool_worker",
     "trace",
     "features",

@@ -723,26 +723,13 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
 mod tests {
     use super::*;
 
-    /// A small deterministic generator (no dependency for one test).
-    struct Lcg(u64);
-    impl Lcg {
-        fn unit(&mut self) -> f32 {
-            self.0 = self
-                .0
-                .wrapping_mul(6364136223846793005)
-                .wrapping_add(1442695040888963407);
-            (self.0 >> 40) as f32 / (1u64 << 24) as f32
-        }
-        fn point(&mut self, scale: f32) -> Vec3A {
-            Vec3A::new(self.unit(), self.unit(), self.unit()) * (2.0 * scale) - scale
-        }
-    }
+    use crate::TestRng;
 
     /// A chunk's bound passes every box pair one of its segments meets (the test each
     /// segment gets), and rejects some, so that skipping happens at all.
     #[test]
     fn a_chunk_bound_meets_every_box_its_segments_meet() {
-        let mut g = Lcg(7);
+        let mut g = TestRng(7);
         let (mut met, mut rejected) = (0, 0);
         for round in 0..400 {
             let light = g.point(3.0) + Vec3A::new(0.0, 4.0, 0.0);
