@@ -9,7 +9,7 @@
 //! [`PixelHit`].
 use super::shading::{lit_with_bounds, shade};
 use super::shading::{Light, Perception};
-use super::{MarkedTree, PartId, TriangleSet, PART_BACKGROUND};
+use super::{MarkedTree, PartId, PartMask, TriangleSet, PART_BACKGROUND};
 use glam::Vec3A;
 use obvhs::ray::Ray;
 
@@ -22,6 +22,9 @@ pub enum Shading {
     /// Only lit or not: decided with exact bounds on the light sum, casting shadow rays
     /// only where an occluder could change the answer (features need no more).
     Decide,
+    /// [`Shading::Decide`] for a hit of a part in the set; any other hit is left unlit
+    /// without a shadow ray (for callers that count only those parts' perceived pixels).
+    DecideWithin(PartMask),
     /// The luminance itself (for pictures), of environment hits too when `environment`.
     Luminance { environment: bool },
 }
@@ -195,6 +198,9 @@ impl PixelTracer<'_> {
         let n = PixelTracer::facing_normal(set, k, dir);
         match shading {
             Shading::Decide if on_character => {
+                (r.lit, r.shadow_rays) = self.decide_lit(k, p, n);
+            }
+            Shading::DecideWithin(parts) if on_character && parts.contains(r.part) => {
                 (r.lit, r.shadow_rays) = self.decide_lit(k, p, n);
             }
             Shading::Luminance { environment } if on_character || environment => {

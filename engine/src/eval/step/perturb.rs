@@ -11,8 +11,8 @@ use crate::ms;
 use crate::rig::{apply_units, local_to_model, skin_vertex_a_of, Transform};
 use crate::scene::{triangle_over, MeshBind, PosedCharacter};
 use crate::trace::{
-    lit_with_bounds, shadow_segment_meets, MarkedTree, PixelTracer, PixelWindow, SampleBuffer,
-    Shading, TraceStats, TriangleSet, NO_HIT,
+    lit_with_bounds, shadow_segment_meets, MarkedTree, PartMask, PixelTracer, PixelWindow,
+    SampleBuffer, Shading, TraceStats, TriangleSet, NO_HIT,
 };
 use glam::{Mat4, Vec3, Vec3A};
 use obvhs::{aabb::Aabb, bvh2::node::Bvh2Node, ray::Ray, triangle::Triangle};
@@ -440,6 +440,10 @@ fn retrace(
     s.patched.clear();
     s.iso_patched.clear();
     let w = camera.width as usize;
+    let counted = req
+        .queries
+        .iter()
+        .fold(PartMask::default(), |m, q| m.union(&q.mask));
     // Where searches of the moved leaves start (the nodes above have one marked child).
     let marked = s.set.marked_tree(&fp.nodes);
     let look = Look {
@@ -457,6 +461,7 @@ fn retrace(
         rect_after,
         mask_rects: &s.mask_rects,
         token,
+        counted,
     };
     let (stats0, retraced) = {
         if !parallel || rect.y1 <= rect.y0 + 1 {
@@ -545,7 +550,11 @@ fn retrace(
                 skip_to = d + SHADOW_CHUNK;
             }
         }
-        if d < skip_to || s.stamp[idx as usize] == token {
+        // Re-traced already, or of a part no query counts.
+        if d < skip_to
+            || s.stamp[idx as usize] == token
+            || !counted.contains(s.samples.part[idx as usize])
+        {
             continue;
         }
         let segments = &reference.shadow_segments[d * stride..(d + 1) * stride];
@@ -705,6 +714,9 @@ struct Look<'a> {
     rect_after: PixelWindow,
     mask_rects: &'a [PixelWindow],
     token: u32,
+    /// The parts some query counts: a pixel of another part (or of none) is perceived
+    /// for no query, lit or not.
+    counted: PartMask,
 }
 
 /// The pixel buffers of a band of whole rows of the scratch, from row `y0`, and the
@@ -747,6 +759,9 @@ impl Look<'_> {
             origin: self.origin,
         };
         let tracer = ctx.tracer(self.set);
+        // Only a counted part's pixels need their lit decision (the others count for
+        // no query either way).
+        let shading = Shading::DecideWithin(self.counted);
         let (before, after_box) = (self.before, self.after);
         let w = camera.width as usize;
         let base = out.y0 as usize * w;
@@ -825,22 +840,16 @@ impl Look<'_> {
                     // (or than none, outside its window): unless that hit moved, only the
                     // moved leaves can hold a nearer one.
                     let px = if hit_moved {
-                        Some(tracer.trace_along(&ray, env, candidate, Shading::Decide))
+                        Some(tracer.trace_along(&ray, env, candidate, shading))
                     } else if in_reference {
                         // No moved triangle in front: the reference's hit and sample stand,
                         // but for shadows (re-decided below, as for pixels not re-traced).
                         let tmax = candidate.0.min(env.0);
                         self.set
                             .closest_hit_marked_along(self.marked, Ray { tmax, ..ray })
-                            .map(|h| tracer.pixel_of(dir, env, Some(h), Shading::Decide))
+                            .map(|h| tracer.pixel_of(dir, env, Some(h), shading))
                     } else {
-                        Some(tracer.trace_moved_along(
-                            &ray,
-                            env,
-                            candidate,
-                            self.marked,
-                            Shading::Decide,
-                        ))
+                        Some(tracer.trace_moved_along(&ray, env, candidate, self.marked, shading))
                     };
                     retraced += 1;
                     stats.primary_rays += 1 + !in_reference as u64;
