@@ -6,7 +6,8 @@
 //! fast path (the step evaluator, docs/design.md §5) and the naive path (every evaluation
 //! poses, skins, refits and traces its whole window) in the same process, checks that
 //! both give identical ω and features, and prints medians, ms per unit, the ratio naive/ours, the
-//! rays each traced and where the fast path's time goes. A second table repeats
+//! rays each traced, where the fast path's time goes and the allocations of a steady
+//! frame and of one step evaluation (a counting global allocator). A second table repeats
 //! W = 22, V = 4 with τ raised to 0.12, where shadow rays decide what is perceived, and
 //! a third the textbook step (each pose's BVH rebuilt, the whole raster traced), also
 //! checked value for value.
@@ -16,6 +17,33 @@
 //! `VISWARP_CONTROL_STEP_PROFILE=128` runs only 20 frames of W = 22, V = 4 at 128², after
 //! one that builds the template (for `perf` or callgrind); `=128-shadowed` the same with
 //! τ = 0.12.
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+/// Counts every allocation and reallocation (all threads): the tables' allocation
+/// figures.
+struct CountingAlloc;
+static ALLOCATIONS: AtomicU64 = AtomicU64::new(0);
+
+fn allocations() -> u64 {
+    ALLOCATIONS.load(Ordering::Relaxed)
+}
+unsafe impl GlobalAlloc for CountingAlloc {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.alloc(layout) }
+    }
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        unsafe { System.dealloc(ptr, layout) }
+    }
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+#[global_allocator]
+static GLOBAL: CountingAlloc = CountingAlloc;
+
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion};
 use glam::Vec3;
 use rayon::prelude::*;
@@ -82,24 +110,28 @@ fn median(mut v: Vec<f64>) -> f64 {
     v[v.len() / 2]
 }
 
-/// Median wall time of `n` frames from the same state (ω reset each time).
+/// Median wall time of `n` frames from the same state (ω reset each time), the last
+/// frame's result and its allocations.
 fn time_frames(
     s: &mut WarpSession,
     scene: &Scene,
     m: &[Transform],
     cam: &Camera,
     n: usize,
-) -> (f64, FrameResult) {
+) -> (f64, FrameResult, u64) {
     let mut times = Vec::new();
     let mut last = None;
+    let mut allocated = 0;
     for _ in 0..n {
         s.reset();
+        let a = allocations();
         let t = Instant::now();
         let r = s.frame(scene, m, cam).unwrap();
         times.push(t.elapsed().as_secs_f64() * 1e3);
+        allocated = allocations() - a;
         last = Some(r);
     }
-    (median(times), last.unwrap())
+    (median(times), last.unwrap(), allocated)
 }
 
 /// The textbook step: each of the 2W + 1 poses rebuilt and traced over the whole
@@ -172,15 +204,17 @@ fn table(
 ) {
     println!("\n{title}");
     println!(
-        "| raster | W | V | naive ms | ours ms | ours ms per unit | naive/ours | naive rays | our rays (primary + shadow) | ours: reference ms | perturbations ms (summed: pose, skin, bvh, trace, features) |"
+        "| raster | W | V | naive ms | ours ms | ours ms per unit | naive/ours | naive rays | our rays (primary + shadow) | ours: reference ms | perturbations ms (summed: pose, skin, bvh, trace, features) | allocations: frame / step |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
     for &(side, w, v) in configs {
         let cam = camera(side);
         let mut fast = session(scene, w, v, false);
         let mut naive = session(scene, w, v, true);
-        let (t_naive, r_naive) = time_frames(&mut naive, scene, m, &cam, if quick { 1 } else { 3 });
-        let (t_fast, r_fast) = time_frames(&mut fast, scene, m, &cam, if quick { 3 } else { 15 });
+        let (t_naive, r_naive, _) =
+            time_frames(&mut naive, scene, m, &cam, if quick { 1 } else { 3 });
+        let (t_fast, r_fast, frame_allocations) =
+            time_frames(&mut fast, scene, m, &cam, if quick { 3 } else { 15 });
         assert_eq!(
             r_fast.omega, r_naive.omega,
             "{side}² W={w} V={v}: ω differs"
@@ -204,10 +238,12 @@ fn table(
             cancel: Cancel::never(),
         };
         eval.evaluate(&req).unwrap();
+        let a = allocations();
         let sv = eval.evaluate(&req).unwrap();
+        let step_allocations = allocations() - a;
         let (r, p) = (sv.times.reference, sv.times.perturbations);
         println!(
-            "| {side}² | {w} | {v} | {t_naive:.1} | {t_fast:.2} | {:.2} | {:.0}× | {} | {} + {} | {:.2} | {:.2} ({:.2}, {:.2}, {:.2}, {:.2}, {:.2}) |",
+            "| {side}² | {w} | {v} | {t_naive:.1} | {t_fast:.2} | {:.2} | {:.0}× | {} | {} + {} | {:.2} | {:.2} ({:.2}, {:.2}, {:.2}, {:.2}, {:.2}) | {frame_allocations} / {step_allocations} |",
             t_fast / w as f64,
             t_naive / t_fast,
             r_naive.primary_rays + r_naive.shadow_rays,
@@ -276,10 +312,13 @@ fn control_step(c: &mut Criterion) {
         // The first frame builds the template BVH and the plan: not a steady frame.
         s.frame(scene, &m, &cam).unwrap();
         let t = Instant::now();
+        let a = allocations();
         let n = rayon::scope(|_| profile_frames(&mut s, scene, &m, &cam));
+        let allocated = allocations() - a;
         println!(
-            "profile: {n} frames of W = 22, V = 4 at {side}², {which}: {:.2} ms per frame",
-            t.elapsed().as_secs_f64() * 1e3 / n as f64
+            "profile: {n} frames of W = 22, V = 4 at {side}², {which}: {:.2} ms per frame, {:.0} allocations per frame",
+            t.elapsed().as_secs_f64() * 1e3 / n as f64,
+            allocated as f64 / n as f64
         );
         return;
     }
@@ -313,7 +352,7 @@ fn control_step(c: &mut Criterion) {
                 .collect(),
         );
         let mut fast = session(scene, 22, 4, false);
-        let (ours, _) = time_frames(&mut fast, scene, &m, &cam, if quick { 3 } else { 15 });
+        let (ours, _, _) = time_frames(&mut fast, scene, &m, &cam, if quick { 3 } else { 15 });
         println!("| {side}² | {t:.1} | {ours:.2} | {:.0}× |", t / ours);
     }
 

@@ -1,6 +1,6 @@
 //! The step plan: per character and unit set, what each unit's joints can move —
 //! vertices, triangles (as BVH slots), BVH nodes — bound to the template BVH.
-use crate::rig::WarpUnit;
+use crate::rig::{UnitDof, WarpUnit};
 use crate::scene::{MeshBind, Scene};
 use crate::trace::{BitSet, PartId, RefitPlan, RefitScratch, TriangleSet};
 use std::sync::Arc;
@@ -119,10 +119,17 @@ pub struct StepPlan {
     slots: usize,
 }
 
-pub(super) fn unit_key(units: &[WarpUnit]) -> Vec<Vec<(usize, bool)>> {
+/// What of a unit's degree of freedom a plan depends on: its joint, and whether it
+/// moves it at all.
+#[inline]
+fn dof_key(d: &UnitDof) -> (usize, bool) {
+    (d.joint, d.weight != 0.0)
+}
+
+fn unit_key(units: &[WarpUnit]) -> Vec<Vec<(usize, bool)>> {
     units
         .iter()
-        .map(|u| u.dofs.iter().map(|d| (d.joint, d.weight != 0.0)).collect())
+        .map(|u| u.dofs.iter().map(dof_key).collect())
         .collect()
 }
 
@@ -372,6 +379,10 @@ impl StepPlan {
                 .iter()
                 .zip(&scene.props)
                 .all(|(&j, p)| j == p.joint)
-            && self.unit_dofs == unit_key(units)
+            && self.unit_dofs.len() == units.len()
+            && self.unit_dofs.iter().zip(units).all(|(key, unit)| {
+                key.len() == unit.dofs.len()
+                    && key.iter().zip(&unit.dofs).all(|(&k, d)| k == dof_key(d))
+            })
     }
 }

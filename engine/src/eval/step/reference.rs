@@ -599,41 +599,34 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
         .map(|k| (k, &old_dependent[..], &old_occlusion[..], &old_segments[..]));
     if scene.perception.lighting_enabled && scene.lights.iter().any(|l| l.casts_shadows) {
         let (hits, rays, cast) = (&r.hit, &r.rays, &r.cast_shadows);
-        let rows: Vec<Vec<u32>> = (window.y0..window.y1)
-            .into_par_iter()
-            .map(|j| {
-                let mut row = Vec::new();
-                for i in window.x0..window.x1 {
-                    let k = (j as usize) * w + i as usize;
-                    let (t, slot) = hits[k];
-                    if !t.is_finite() || !cast[k] {
-                        continue;
-                    }
-                    let dir = rays.ray(camera, ctx.origin, i, j).direction;
-                    let p = ctx.origin + dir * t;
-                    let nrm = PixelTracer::facing_normal(set, slot as usize, dir);
-                    let albedo = set.albedo_at(slot as usize, p);
-                    let decide = |shadowed: bool| {
-                        lit_with_bounds(
-                            &scene.lights,
-                            scene.perception.ambient,
-                            scene.perception.tau,
-                            albedo,
-                            p,
-                            nrm,
-                            |_, _, _, _| shadowed,
-                        )
-                        .lit
-                    };
-                    // Undecided by the bounds alone when all-clear and all-shadowed differ.
-                    if decide(false) != decide(true) {
-                        row.push(k as u32);
-                    }
+        let dependent = (window.y0..window.y1).into_par_iter().flat_map_iter(|j| {
+            (window.x0..window.x1).filter_map(move |i| {
+                let k = (j as usize) * w + i as usize;
+                let (t, slot) = hits[k];
+                if !t.is_finite() || !cast[k] {
+                    return None;
                 }
-                row
+                let dir = rays.ray(camera, ctx.origin, i, j).direction;
+                let p = ctx.origin + dir * t;
+                let nrm = PixelTracer::facing_normal(set, slot as usize, dir);
+                let albedo = set.albedo_at(slot as usize, p);
+                let decide = |shadowed: bool| {
+                    lit_with_bounds(
+                        &scene.lights,
+                        scene.perception.ambient,
+                        scene.perception.tau,
+                        albedo,
+                        p,
+                        nrm,
+                        |_, _, _, _| shadowed,
+                    )
+                    .lit
+                };
+                // Undecided by the bounds alone when all-clear and all-shadowed differ.
+                (decide(false) != decide(true)).then_some(k as u32)
             })
-            .collect();
-        r.shadow_dependent.extend(rows.into_iter().flatten());
+        });
+        r.shadow_dependent.par_extend(dependent);
     }
     // Their shadow segments, one slot per light (a light that adds nothing there keeps
     // an empty one), and what occludes them, in parallel: several rays per pixel.
@@ -694,27 +687,29 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
     // share their bounds.
     let first_of = &plan.same_joints;
     let node_parts = &r.node_parts;
-    let (mut before, mut before_masked): (Vec<Aabb>, Vec<Vec<Aabb>>) = plan
-        .footprints
+    let n = plan.footprints.len();
+    r.before.resize(n, Aabb::INVALID);
+    r.before_masked.resize_with(n, Vec::new);
+    plan.footprints
         .par_iter()
+        .zip(r.before.par_iter_mut())
+        .zip(r.before_masked.par_iter_mut())
         .enumerate()
-        .map(|(k, fp)| {
-            if first_of[k] != k {
-                return (Aabb::INVALID, Vec::new());
+        .filter(|(k, _)| first_of[*k] == *k)
+        .for_each(|(_, ((fp, all), masked))| {
+            *all = leaf_bounds(set, &fp.leaves, node_parts, masks, masked);
+            for m in masked.iter_mut() {
+                *m = inflated(*m);
             }
-            let mut masked = Vec::new();
-            let all = leaf_bounds(set, &fp.leaves, node_parts, masks, &mut masked);
-            (all, masked.into_iter().map(inflated).collect())
-        })
-        .unzip();
+        });
     for (k, &e) in first_of.iter().enumerate() {
         if e != k {
-            before[k] = before[e];
-            before_masked[k] = before_masked[e].clone();
+            r.before[k] = r.before[e];
+            // The first unit on these joints comes earlier.
+            let (first, rest) = r.before_masked.split_at_mut(k);
+            rest[0].clone_from(&first[e]);
         }
     }
-    r.before = before;
-    r.before_masked = before_masked;
     r.moves_ready = true;
     ms(t0)
 }
