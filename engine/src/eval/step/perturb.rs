@@ -414,14 +414,9 @@ fn retrace(
     after: Aabb,
     parallel: bool,
 ) -> (TraceStats, u64) {
-    let scene = req.scene;
     let camera = req.camera;
     let fp = mv.fp;
-    let mut stats = TraceStats::default();
-    let ctx = Ctx {
-        scene,
-        origin: Vec3A::from(camera.position),
-    };
+    let origin = Vec3A::from(camera.position);
     let before = inflated(mv.before);
     let after_box = inflated(after);
     let project = |b: &Aabb| PixelWindow::of_box(Vec3::from(b.min), Vec3::from(b.max), camera);
@@ -454,7 +449,7 @@ fn retrace(
         before_masked: mv.before_masked,
         after_masked: &s.after_masked,
         set: &s.set,
-        origin: ctx.origin,
+        origin,
         before,
         after: after_box,
         rect_before,
@@ -463,7 +458,7 @@ fn retrace(
         token,
         counted,
     };
-    let (stats0, retraced) = {
+    let (mut stats, retraced) = {
         if !parallel || rect.y1 <= rect.y0 + 1 {
             let mut rows = Rows {
                 y0: 0,
@@ -532,77 +527,7 @@ fn retrace(
             tally
         }
     };
-    stats += stats0;
-    // Shadow-dependent pixels that kept their hit: re-decide where a shadow segment
-    // meets the moved triangles' bounds, before or after the move.
-    let boxes = [before, after_box];
-    let perception = &scene.perception;
-    let stride = scene.lights.len().max(1);
-    let mut skip_to = 0usize;
-    let chunked = reference.shadow_chunks.len()
-        == reference.shadow_dependent.len().div_ceil(SHADOW_CHUNK) * stride;
-    for (d, &idx) in reference.shadow_dependent.iter().enumerate() {
-        // A chunk whose segments cannot meet either box is skipped whole.
-        if chunked && d % SHADOW_CHUNK == 0 {
-            let c = d / SHADOW_CHUNK;
-            let bounds = &reference.shadow_chunks[c * stride..(c + 1) * stride];
-            if !bounds.iter().any(|b| b.may_meet(&boxes)) {
-                skip_to = d + SHADOW_CHUNK;
-            }
-        }
-        // Re-traced already, or of a part no query counts.
-        if d < skip_to
-            || s.stamp[idx as usize] == token
-            || !counted.contains(s.samples.part[idx as usize])
-        {
-            continue;
-        }
-        let segments = &reference.shadow_segments[d * stride..(d + 1) * stride];
-        if !segments.iter().any(|ray| shadow_segment_meets(ray, &boxes)) {
-            continue;
-        }
-        let (t, slot) = reference.hit[idx as usize];
-        let (i, j) = (idx % camera.width, idx / camera.width);
-        let dir = reference.rays.ray(camera, ctx.origin, i, j).direction;
-        let p = ctx.origin + dir * t;
-        let n = PixelTracer::facing_normal(&s.set, slot as usize, dir);
-        let (lit, rays) = match reference.shadow_occlusion.get(d) {
-            // The same point and normal: the environment occludes what it did, the
-            // unmoved triangles too; only the moved ones can newly occlude.
-            Some(&occlusion) => {
-                let mut rays = 0;
-                let set = &s.set;
-                let decision = lit_with_bounds(
-                    &scene.lights,
-                    perception.ambient,
-                    perception.tau,
-                    set.albedo_at(slot as usize, p),
-                    p,
-                    n,
-                    |li, _, _, _| {
-                        if occlusion & (1 << (2 * li)) != 0 {
-                            return true;
-                        }
-                        rays += 1;
-                        // The segment the reference kept for this light: the same
-                        // point, normal and light, so the same ray.
-                        if occlusion & (1 << (2 * li + 1)) != 0 {
-                            set.occluded_along(segments[li])
-                        } else {
-                            set.occluded_marked_along(marked, &segments[li])
-                        }
-                    },
-                );
-                (decision.lit, rays)
-            }
-            None => ctx.tracer(&s.set).decide_lit(slot as usize, p, n),
-        };
-        stats.shadow_rays += rays as u64;
-        if lit != s.samples.lit[idx as usize] {
-            s.samples.lit[idx as usize] = lit;
-            s.patched.push(idx);
-        }
-    }
+    stats.shadow_rays += look.redecide_kept_shadows(&mut s.samples, &s.stamp, &mut s.patched);
     (stats, retraced)
 }
 
@@ -893,5 +818,95 @@ impl Look<'_> {
             }
         }
         (stats, retraced)
+    }
+
+    /// Re-decides the shadow-dependent pixels that kept their hit (not re-traced by this
+    /// move, of a counted part) whose shadow segments meet the moved triangles' bounds,
+    /// before or after the move; a changed decision is patched into `samples` and listed
+    /// in `patched`. Returns the shadow rays cast.
+    #[inline(never)]
+    fn redecide_kept_shadows(
+        &self,
+        samples: &mut SampleBuffer,
+        stamp: &[u32],
+        patched: &mut Vec<u32>,
+    ) -> u64 {
+        let (reference, req, set, marked) = (self.reference, self.req, self.set, self.marked);
+        let (scene, camera) = (req.scene, req.camera);
+        let boxes = [self.before, self.after];
+        let perception = &scene.perception;
+        let stride = scene.lights.len().max(1);
+        let mut shadow_rays = 0u64;
+        let mut skip_to = 0usize;
+        let chunked = reference.shadow_chunks.len()
+            == reference.shadow_dependent.len().div_ceil(SHADOW_CHUNK) * stride;
+        for (d, &idx) in reference.shadow_dependent.iter().enumerate() {
+            // A chunk whose segments cannot meet either box is skipped whole.
+            if chunked && d % SHADOW_CHUNK == 0 {
+                let c = d / SHADOW_CHUNK;
+                let bounds = &reference.shadow_chunks[c * stride..(c + 1) * stride];
+                if !bounds.iter().any(|b| b.may_meet(&boxes)) {
+                    skip_to = d + SHADOW_CHUNK;
+                }
+            }
+            // Re-traced already, or of a part no query counts.
+            if d < skip_to
+                || stamp[idx as usize] == self.token
+                || !self.counted.contains(samples.part[idx as usize])
+            {
+                continue;
+            }
+            let segments = &reference.shadow_segments[d * stride..(d + 1) * stride];
+            if !segments.iter().any(|ray| shadow_segment_meets(ray, &boxes)) {
+                continue;
+            }
+            let (t, slot) = reference.hit[idx as usize];
+            let (i, j) = (idx % camera.width, idx / camera.width);
+            let dir = reference.rays.ray(camera, self.origin, i, j).direction;
+            let p = self.origin + dir * t;
+            let n = PixelTracer::facing_normal(set, slot as usize, dir);
+            let (lit, rays) = match reference.shadow_occlusion.get(d) {
+                // The same point and normal: the environment occludes what it did, the
+                // unmoved triangles too; only the moved ones can newly occlude.
+                Some(&occlusion) => {
+                    let mut rays = 0;
+                    let decision = lit_with_bounds(
+                        &scene.lights,
+                        perception.ambient,
+                        perception.tau,
+                        set.albedo_at(slot as usize, p),
+                        p,
+                        n,
+                        |li, _, _, _| {
+                            if occlusion & (1 << (2 * li)) != 0 {
+                                return true;
+                            }
+                            rays += 1;
+                            // The segment the reference kept for this light: the same
+                            // point, normal and light, so the same ray.
+                            if occlusion & (1 << (2 * li + 1)) != 0 {
+                                set.occluded_along(segments[li])
+                            } else {
+                                set.occluded_marked_along(marked, &segments[li])
+                            }
+                        },
+                    );
+                    (decision.lit, rays)
+                }
+                None => {
+                    let ctx = Ctx {
+                        scene,
+                        origin: self.origin,
+                    };
+                    ctx.tracer(set).decide_lit(slot as usize, p, n)
+                }
+            };
+            shadow_rays += rays as u64;
+            if lit != samples.lit[idx as usize] {
+                samples.lit[idx as usize] = lit;
+                patched.push(idx);
+            }
+        }
+        shadow_rays
     }
 }
