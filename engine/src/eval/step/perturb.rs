@@ -42,6 +42,8 @@ pub(super) struct Scratch {
     mask_rects: Vec<PixelWindow>,
     pub(super) patched: Vec<u32>,
     pub(super) iso_patched: Vec<(u32, u32)>,
+    /// Per band of rows re-traced side by side, its changes (kept for their capacity).
+    bands: Vec<BandChanges>,
     /// A query's tally while a move updates it.
     pub(super) tally: PixelTally,
     /// Per pixel, the perturbation that last re-traced it (1-based; 0 = none).
@@ -483,8 +485,13 @@ fn retrace(
                 .iter_mut()
                 .map(|u| u[start..end].chunks_mut(chunk))
                 .collect();
-            let mut lists: Vec<BandChanges> = Vec::new();
-            let mut jobs = Vec::new();
+            let lists = &mut s.bands;
+            lists.resize_with(bands, BandChanges::default);
+            for (patched, iso) in lists.iter_mut() {
+                patched.clear();
+                iso.clear();
+            }
+            let mut jobs = Vec::with_capacity(bands);
             for (b, ((part, lit), stamp)) in s.samples.part[start..end]
                 .chunks_mut(chunk)
                 .zip(s.samples.lit[start..end].chunks_mut(chunk))
@@ -502,7 +509,6 @@ fn retrace(
                     .map(|m| m.next().expect("as many chunks"))
                     .collect();
                 jobs.push((band, part, lit, stamp, unocc));
-                lists.push((Vec::new(), Vec::new()));
             }
             let tally = jobs
                 .into_par_iter()
@@ -520,7 +526,7 @@ fn retrace(
                     look.rows(&mut rows, band)
                 })
                 .reduce(|| (TraceStats::default(), 0), |a, b| (a.0 + b.0, a.1 + b.1));
-            for (patched, iso) in &lists {
+            for (patched, iso) in lists.iter() {
                 s.patched.extend_from_slice(patched);
                 s.iso_patched.extend_from_slice(iso);
             }
