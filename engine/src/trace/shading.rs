@@ -373,34 +373,25 @@ mod tests {
             casts_shadows: true,
         };
         let lights = [light(0.1), light(1.0), light(0.2)];
-        let mut asked = Vec::new();
-        let d = lit_with_bounds(
-            &lights,
-            0.0,
-            0.5,
-            1.0,
-            Vec3A::ZERO,
-            Vec3A::Y,
-            |i, _, _, _| {
-                asked.push(i);
-                false
-            },
-        );
-        assert_eq!((d.lit, d.shadow_rays, asked), (true, 1, vec![1]));
+        // The decision and the lights asked, every shadow ray answering `shadowed`.
+        let decide = |shadowed: bool| {
+            let mut asked = Vec::new();
+            let d = lit_with_bounds(
+                &lights,
+                0.0,
+                0.5,
+                1.0,
+                Vec3A::ZERO,
+                Vec3A::Y,
+                |i, _, _, _| {
+                    asked.push(i);
+                    shadowed
+                },
+            );
+            (d.lit, d.shadow_rays, asked)
+        };
+        assert_eq!(decide(false), (true, 1, vec![1]));
         // Shadowed, the largest goes first again, and the two others cannot reach τ.
-        let mut asked = Vec::new();
-        let d = lit_with_bounds(
-            &lights,
-            0.0,
-            0.5,
-            1.0,
-            Vec3A::ZERO,
-            Vec3A::Y,
-            |i, _, _, _| {
-                asked.push(i);
-                true
-            },
-        );
-        assert_eq!((d.lit, d.shadow_rays, asked), (false, 1, vec![1]));
+        assert_eq!(decide(true), (false, 1, vec![1]));
     }
 }
