@@ -37,7 +37,8 @@ pub struct PixelHit {
     /// The character's closest hit in front of `env`, [`NO_HIT`] for none.
     pub hit: (f32, u32),
     pub part: PartId,
-    /// Perceived-lit: `L > τ`, or any hit when lighting is disabled.
+    /// Perceived-lit: `L > τ`, or any hit when lighting is disabled; under lighting,
+    /// false for a hit of a part outside [`Shading::DecideWithin`]'s set.
     pub lit: bool,
     /// `L` with [`Shading::Luminance`] (the albedo when lighting is disabled); 0 with
     /// [`Shading::Decide`].
