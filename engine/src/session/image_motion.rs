@@ -188,22 +188,24 @@ impl<'a> Kinematics<'a> {
     ) -> Vec<f64> {
         const D: f64 = 0.01;
         let mut o = omega.to_vec();
+        // Each side's points, every target's after the other (reused unit after unit).
+        let (mut a, mut b) = (Vec::new(), Vec::new());
         (0..omega.len())
             .map(|k| {
                 // One forward kinematics per side, every target's points from it; a
                 // point counts only where both sides project (in front of the camera).
-                let mut side = |this: &mut Self, sign: f64| -> Vec<Vec3> {
+                let mut side = |this: &mut Self, sign: f64, all: &mut Vec<Vec3>| {
                     o[k] = omega[k] + sign * D;
                     this.pose(&o);
                     o[k] = omega[k];
-                    let mut all = Vec::new();
+                    all.clear();
                     for q in 0..targets {
                         parts.world(q, this.scene, &this.model, &mut this.points);
                         all.extend_from_slice(&this.points);
                     }
-                    all
                 };
-                let (a, b) = (side(self, 1.0), side(self, -1.0));
+                side(self, 1.0, &mut a);
+                side(self, -1.0, &mut b);
                 a.iter()
                     .zip(&b)
                     .filter_map(|(pa, pb)| Some((camera.project(*pa)?, camera.project(*pb)?)))
