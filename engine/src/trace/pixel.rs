@@ -191,7 +191,7 @@ impl PixelTracer<'_> {
         let p = self.origin + dir * t;
         if !lighting {
             r.lit = true;
-            if shading != Shading::Decide {
+            if matches!(shading, Shading::Luminance { .. }) {
                 r.luminance = set.albedo_at(k, p);
             }
             return r;

@@ -90,7 +90,8 @@ fn light_term(light: &Light, p: Vec3A, n: Vec3A) -> Option<(Vec3A, f32, f32)> {
         return None;
     }
     let ndl = n.dot(l);
-    // `!(x > 0)` also turns a NaN away: every term the sums add is finite and positive.
+    // `!(x > 0)` also turns a NaN away (a directional light with no direction has a NaN
+    // `n·l`): every term the sums add is positive, never NaN.
     if !(ndl > 0.0 && e > 0.0) {
         return None;
     }
@@ -187,7 +188,8 @@ pub fn shadow_segment_meets(ray: &obvhs::ray::Ray, boxes: &[obvhs::aabb::Aabb]) 
 pub struct LitDecision {
     /// `albedo · L > τ`, exactly as a full shading computes it.
     pub lit: bool,
-    /// Shadow rays cast; 0 means no occluder could change the decision.
+    /// Shadow rays cast: 0 exactly when no occluder could change the decision (the
+    /// decision with every shadow-casting light shadowed and with every one clear agree).
     pub shadow_rays: u32,
 }
 
@@ -261,8 +263,10 @@ pub fn lit_with_bounds(
                 shadow_rays: rays,
             };
         };
+        // Light `i` added a term above, and the same call gives the same term.
         let Some((l, tmax, c)) = light_term(&lights[i], p, n) else {
-            unreachable!("light {i} added a term above")
+            terms[i] = [0.0, 0.0];
+            continue;
         };
         rays += 1;
         terms[i] = if occluded(i, origin, l, tmax) {
@@ -321,9 +325,13 @@ mod tests {
         let mut g = TestRng(11);
         let (mut rays, mut undecided, mut ties) = (0u32, 0u32, 0u32);
         for round in 0..20_000 {
-            let lights: Vec<Light> = (0..(g.unit() * 7.0) as usize)
-                .map(|_| random_light(&mut g))
-                .collect();
+            // Now and then more lights than the stack holds.
+            let count = if round % 50 == 0 {
+                33 + (g.unit() * 8.0) as usize
+            } else {
+                (g.unit() * 7.0) as usize
+            };
+            let lights: Vec<Light> = (0..count).map(|_| random_light(&mut g)).collect();
             let occluded: Vec<bool> = lights.iter().map(|_| g.unit() < 0.4).collect();
             let p = g.point(1.0);
             let n = g.point(1.0).normalize_or(Vec3A::Y);
@@ -393,5 +401,30 @@ mod tests {
         assert_eq!(decide(false), (true, 1, vec![1]));
         // Shadowed, the largest goes first again, and the two others cannot reach τ.
         assert_eq!(decide(true), (false, 1, vec![1]));
+    }
+
+    /// The ambient term alone settles a decision without a ray, and a directional light
+    /// with no direction adds nothing (to the bounds and to the full shading alike).
+    #[test]
+    fn ambient_settles_and_a_degenerate_light_adds_nothing() {
+        let sun = |direction| Light {
+            name: String::new(),
+            kind: LightKind::Directional { direction },
+            intensity: 1.0,
+            casts_shadows: true,
+        };
+        let (p, n) = (Vec3A::ZERO, Vec3A::Y);
+        let never = |_, _, _, _| -> bool { panic!("no shadow ray should run") };
+        let lights = [sun(Vec3::NEG_Y)];
+        let d = lit_with_bounds(&lights, 0.2, 0.1, 1.0, p, n, never);
+        assert_eq!((d.lit, d.shadow_rays), (true, 0));
+        assert_eq!(light_term(&sun(Vec3::ZERO), p, n), None);
+        let lights = [sun(Vec3::ZERO), sun(Vec3::NEG_Y)];
+        assert_eq!(full_sum(&lights, 0.0, p, n, &[false, false]), 1.0);
+        let d = lit_with_bounds(&lights, 0.0, 0.5, 1.0, p, n, |i, _, _, _| {
+            assert_eq!(i, 1, "only the light with a direction is asked");
+            false
+        });
+        assert_eq!((d.lit, d.shadow_rays), (true, 1));
     }
 }

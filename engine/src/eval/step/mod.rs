@@ -30,7 +30,8 @@
 //!   when a shadow segment meets those bounds; every other pixel keeps the reference
 //!   result;
 //! - lit/unlit is decided with exact bounds on the light sum ([`lit_with_bounds`]), so
-//!   shadow rays run only where an occluder could change the decision;
+//!   shadow rays run only where an occluder could change the decision, and a move
+//!   decides it only for pixels of a part some query counts (item 19);
 //! - unoccluded pixels (visibility) are tested against the mask's own moved triangles,
 //!   with BVH subtrees pruned by the parts below them;
 //! - features read only the pixels that can be perceived (the windows), and a move

@@ -577,8 +577,6 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
     };
     let w = camera.width as usize;
     let window = r.window;
-    // Which pixels' decisions an occluder could change: among those that cast shadow
-    // rays (`cast_shadows`), the ones the bounds alone leave undecided.
     let set = &r.posed.as_ref().expect("reference built").set;
     let cache_occlusion = scene.lights.len() <= CACHED_SHADOW_LIGHTS;
     // The last reference's lists, when this one kept its trace: a dependent pixel that
@@ -599,6 +597,9 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
         .map(|k| (k, &old_dependent[..], &old_occlusion[..], &old_segments[..]));
     if scene.perception.lighting_enabled && scene.lights.iter().any(|l| l.casts_shadows) {
         let (hits, rays, cast) = (&r.hit, &r.rays, &r.cast_shadows);
+        // Which pixels' decisions an occluder could change: those whose decision cast
+        // shadow rays (`cast_shadows`), since a decision casts one exactly when the
+        // bounds alone (all-clear against all-shadowed) leave it undecided.
         let dependent = (window.y0..window.y1).into_par_iter().flat_map_iter(|j| {
             (window.x0..window.x1).filter_map(move |i| {
                 let k = (j as usize) * w + i as usize;
@@ -606,24 +607,26 @@ pub(super) fn prepare_moves(r: &mut Reference, plan: &StepPlan, req: &StepReques
                 if !t.is_finite() || !cast[k] {
                     return None;
                 }
-                let dir = rays.ray(camera, ctx.origin, i, j).direction;
-                let p = ctx.origin + dir * t;
-                let nrm = PixelTracer::facing_normal(set, slot as usize, dir);
-                let albedo = set.albedo_at(slot as usize, p);
-                let decide = |shadowed: bool| {
-                    lit_with_bounds(
-                        &scene.lights,
-                        scene.perception.ambient,
-                        scene.perception.tau,
-                        albedo,
-                        p,
-                        nrm,
-                        |_, _, _, _| shadowed,
-                    )
-                    .lit
-                };
-                // Undecided by the bounds alone when all-clear and all-shadowed differ.
-                (decide(false) != decide(true)).then_some(k as u32)
+                debug_assert!({
+                    let dir = rays.ray(camera, ctx.origin, i, j).direction;
+                    let p = ctx.origin + dir * t;
+                    let nrm = PixelTracer::facing_normal(set, slot as usize, dir);
+                    let albedo = set.albedo_at(slot as usize, p);
+                    let decide = |shadowed: bool| {
+                        lit_with_bounds(
+                            &scene.lights,
+                            scene.perception.ambient,
+                            scene.perception.tau,
+                            albedo,
+                            p,
+                            nrm,
+                            |_, _, _, _| shadowed,
+                        )
+                        .lit
+                    };
+                    decide(false) != decide(true)
+                });
+                Some(k as u32)
             })
         });
         r.shadow_dependent.par_extend(dependent);
