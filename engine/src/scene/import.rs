@@ -6,6 +6,7 @@
 //! targets (POSITION displacements and default weights), clips (joint and morph-weight
 //! tracks) and punctual lights. Nothing here is used per frame; `scene::model` turns it
 //! into runtime data.
+use super::spec::MAX_LIGHTS;
 use crate::error::{EngineError, Result};
 use crate::rig::{Clip, Interpolation, MorphTargets, Skeleton, Track, TrackValues, Transform};
 use crate::trace::AlbedoTexture;
@@ -565,7 +566,7 @@ pub fn import_gltf(bytes: &[u8]) -> Result<ImportedAsset> {
         .enumerate()
         .map(|(ai, anim)| read_clip(ai, &anim, &buffers, &joint_of_node, &joint_targets))
         .collect::<Result<Vec<_>>>()?;
-    let lights = read_lights(&doc, &skeleton, &joint_of_node);
+    let lights = read_lights(&doc, &skeleton, &joint_of_node)?;
     skin_joints.sort_unstable();
     skin_joints.dedup();
     Ok(ImportedAsset {
@@ -1244,12 +1245,13 @@ fn read_track(
     }))
 }
 
-/// The punctual lights of nodes in the scene, at their rest world placement.
+/// The punctual lights of nodes in the scene, at their rest world placement: at most
+/// [`MAX_LIGHTS`], what a scene holds.
 fn read_lights(
     doc: &gltf::Document,
     skeleton: &Skeleton,
     joint_of_node: &[usize],
-) -> Vec<LightDef> {
+) -> Result<Vec<LightDef>> {
     use gltf::khr_lights_punctual::Kind;
     let mut model = vec![Mat4::IDENTITY; skeleton.len()];
     crate::rig::local_to_model(skeleton, Mat4::IDENTITY, &skeleton.rest, 0, &mut model);
@@ -1283,5 +1285,11 @@ fn read_lights(
             direction: model[j].transform_vector3(Vec3::NEG_Z).normalize_or_zero(),
         });
     }
-    lights
+    if lights.len() > MAX_LIGHTS {
+        return Err(import_err(format!(
+            "the scene's nodes place {} lights (KHR_lights_punctual); a scene holds at most {MAX_LIGHTS} lights",
+            lights.len()
+        )));
+    }
+    Ok(lights)
 }

@@ -1152,6 +1152,25 @@ fn malformed_out_of_range_indices() {
         &["light", oor],
     ));
     cases.extend(rig_cases(
+        "more lights than a scene holds",
+        |d| {
+            d.json["extensionsUsed"] = json!(["KHR_lights_punctual"]);
+            d.json["extensions"] =
+                json!({"KHR_lights_punctual": {"lights": [{"type": "point", "intensity": 1.0}]}});
+            let nodes = d.json["nodes"].as_array_mut().unwrap();
+            let first = nodes.len();
+            for k in 0..33 {
+                nodes.push(json!({
+                    "name": format!("lamp{k}"),
+                    "extensions": {"KHR_lights_punctual": {"light": 0}}
+                }));
+            }
+            let roots = d.json["scenes"][0]["nodes"].as_array_mut().unwrap();
+            roots.extend((first..first + 33).map(|k| json!(k)));
+        },
+        &["33 lights", "at most 32"],
+    ));
+    cases.extend(rig_cases(
         "JOINTS_0 value >= the skin's joint count",
         |d| d.set_u16(JNT, 9, 2),
         &["blade", "joint slot 2", "skin has 2"],

@@ -665,6 +665,29 @@ fn scene_changes_move_and_hide_occluders_per_request() {
     });
 }
 
+/// A glTF environment of one triangle and `n` point lights, each on a node of its own.
+fn lamps_gltf(n: usize) -> Vec<u8> {
+    // The triangle (0,0,0), (1,0,0), (0,1,0) as little-endian f32s.
+    const TRIANGLE: &str = "AAAAAAAAAAAAAAAAAACAPwAAAAAAAAAAAAAAAAAAgD8AAAAA";
+    let lamps: Vec<String> = (0..n)
+        .map(|k| format!(r#"{{"name":"lamp{k}","translation":[{k},3,0],"extensions":{{"KHR_lights_punctual":{{"light":0}}}}}}"#))
+        .collect();
+    let roots: Vec<String> = (0..=n).map(|k| k.to_string()).collect();
+    format!(
+        r#"{{"asset":{{"version":"2.0"}},"extensionsUsed":["KHR_lights_punctual"],
+"extensions":{{"KHR_lights_punctual":{{"lights":[{{"type":"point","intensity":5}}]}}}},
+"scene":0,"scenes":[{{"nodes":[{roots}]}}],
+"nodes":[{{"name":"floor","mesh":0}},{lamps}],
+"meshes":[{{"primitives":[{{"attributes":{{"POSITION":0}}}}]}}],
+"accessors":[{{"bufferView":0,"componentType":5126,"count":3,"type":"VEC3","min":[0,0,0],"max":[1,1,0]}}],
+"bufferViews":[{{"buffer":0,"byteLength":36}}],
+"buffers":[{{"byteLength":36,"uri":"data:application/octet-stream;base64,{TRIANGLE}"}}]}}"#,
+        roots = roots.join(","),
+        lamps = lamps.join(","),
+    )
+    .into_bytes()
+}
+
 #[test]
 fn uploaded_assets_build_scenes_that_measure_like_the_builtins() {
     let server = ServerProcess::start().unwrap();
@@ -716,6 +739,38 @@ fn uploaded_assets_build_scenes_that_measure_like_the_builtins() {
         let mine = hand_coverage(&client, "my-pillar").await;
         let builtin = hand_coverage(&client, "pillar").await;
         assert_eq!(mine, builtin, "same assets, same pixels");
+
+        // A scene holds at most 32 lights: environment assets over it together are
+        // refused naming the field, and one asset over it at upload.
+        let gltf = pb::AssetFormat::Gltf;
+        let up = client.upload_asset("lamps17.gltf", gltf, lamps_gltf(17));
+        let a = up.await.unwrap().asset.unwrap().id;
+        let up = client.upload_asset("lamps16.gltf", gltf, lamps_gltf(16));
+        let b = up.await.unwrap().asset.unwrap().id;
+        let err = client
+            .create_scene(pb::CreateSceneRequest {
+                scene: Some(pb::Scene {
+                    id: "lamps".into(),
+                    character_asset_id: "builtin:character.glb".into(),
+                    environment_asset_ids: vec![a, b],
+                    ..Default::default()
+                }),
+                copy_from_scene_id: String::new(),
+            })
+            .await
+            .unwrap_err();
+        assert_eq!(err.code(), Some(Code::InvalidArgument), "{err}");
+        let text = err.to_string();
+        assert!(
+            text.contains("scene.environment_asset_ids")
+                && text.contains("33 lights")
+                && text.contains("at most 32"),
+            "{err}"
+        );
+        let up = client.upload_asset("lamps33.gltf", gltf, lamps_gltf(33));
+        let err = up.await.unwrap_err();
+        assert_eq!(err.code(), Some(Code::InvalidArgument), "{err}");
+        assert!(err.to_string().contains("33 lights"), "{err}");
 
         // A stored update moves the pillar for good.
         let updated = client

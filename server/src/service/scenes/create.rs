@@ -115,6 +115,16 @@ fn create(state: &State, tenant: &Tenant, req: pb::CreateSceneRequest) -> Result
             .iter()
             .flat_map(|e| e.rigid.lights.iter().cloned())
             .collect();
+        if spec.lights.len() > viswarp_engine::scene::MAX_LIGHTS {
+            return Err(invalid(
+                "scene.environment_asset_ids",
+                format!(
+                    "the environment assets hold {} lights; a scene holds at most {} (name the ones to keep in scene.lights)",
+                    spec.lights.len(),
+                    viswarp_engine::scene::MAX_LIGHTS
+                ),
+            ));
+        }
     }
     if !s.part_tags.is_empty() {
         spec.part_tags = s
