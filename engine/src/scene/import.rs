@@ -6,10 +6,10 @@
 //! targets (POSITION displacements and default weights), clips (joint and morph-weight
 //! tracks) and punctual lights. Nothing here is used per frame; `scene::model` turns it
 //! into runtime data.
-use super::spec::MAX_LIGHTS;
 use crate::error::{EngineError, Result};
 use crate::rig::{Clip, Interpolation, MorphTargets, Skeleton, Track, TrackValues, Transform};
 use crate::trace::AlbedoTexture;
+use crate::trace::MAX_LIGHTS;
 use glam::{Mat4, Quat, Vec3};
 use gltf::accessor::{DataType, Dimensions};
 use std::sync::Arc;

@@ -11,8 +11,8 @@ use crate::trace::{Light, Perception};
 use glam::{Mat4, Vec3};
 use std::sync::Arc;
 
-/// Lights per scene.
-pub const MAX_LIGHTS: usize = 32;
+/// Lights per scene (the imported assets' and the request's alike).
+pub use crate::trace::MAX_LIGHTS;
 /// Props per scene.
 pub const MAX_PROPS: usize = 32;
 /// Environment assets per scene.

@@ -23,7 +23,7 @@ pub use raster::{
 };
 pub use shading::{
     for_each_shadow_segment, lit_with_bounds, shadow_segment_meets, shadow_segments_meet, Light,
-    LightKind, LitDecision, Perception,
+    LightKind, LitDecision, Perception, MAX_LIGHTS,
 };
 pub use subset::{BitSet, MarkedTree};
 pub use texture::AlbedoTexture;

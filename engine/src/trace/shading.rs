@@ -193,9 +193,13 @@ pub struct LitDecision {
     pub shadow_rays: u32,
 }
 
-/// Lights whose terms [`lit_with_bounds`] keeps on the stack (a scene holds at most
-/// 32); more are kept on the heap.
-const STACK_LIGHTS: usize = 32;
+/// Lights a scene holds at most (`scene::MAX_LIGHTS`, checked where a scene's lights are
+/// imported or given).
+pub const MAX_LIGHTS: usize = 32;
+
+/// Lights whose terms [`lit_with_bounds`] keeps on the stack (every scene's); more, from
+/// a caller with its own lights, are kept on the heap.
+const STACK_LIGHTS: usize = MAX_LIGHTS;
 
 /// `albedo · L > τ` for a hit at `p` (normal `n`) without computing `L` in full. The
 /// sum is bounded from below by taking every light whose shadow ray has not been cast
